@@ -1,0 +1,1 @@
+"""Built-in scenarios (``scenarios/*.toml``) and small meshes shipped with plumebench."""

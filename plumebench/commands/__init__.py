@@ -1,0 +1,1 @@
+"""CLI commands, one module per stage or topic, each exporting ``COMMANDS``."""

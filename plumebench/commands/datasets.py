@@ -1,0 +1,3 @@
+"""CLI commands (datasets)."""
+
+COMMANDS: list = []

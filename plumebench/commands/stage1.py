@@ -1,0 +1,3 @@
+"""CLI commands (stage1)."""
+
+COMMANDS: list = []

@@ -1,0 +1,3 @@
+"""CLI commands (stage2)."""
+
+COMMANDS: list = []

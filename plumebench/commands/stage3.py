@@ -1,0 +1,3 @@
+"""CLI commands (stage3)."""
+
+COMMANDS: list = []

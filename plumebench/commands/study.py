@@ -1,0 +1,3 @@
+"""CLI commands (study)."""
+
+COMMANDS: list = []

@@ -1,0 +1,24 @@
+"""Errors shown to users as one line.
+
+Any :class:`PlumebenchError` that reaches the CLI is printed as ``error: <message>`` and
+exits with code 2.  The message must name the file and/or field at fault and say what is
+wrong with it, in one line.
+"""
+
+
+class PlumebenchError(Exception):
+    """A user-facing error: bad input, a missing or foreign file, an invalid parameter."""
+
+    exit_code = 2
+
+    def __init__(self, message: str):
+        # Keep the message on one line whatever the caller built.
+        super().__init__(" ".join(str(message).split()))
+
+
+class ConfigError(PlumebenchError):
+    """A scenario/parameter value is missing, unknown, of the wrong type or out of range."""
+
+
+class FileFormatError(PlumebenchError):
+    """A file is missing, truncated, foreign or of an unsupported format version."""

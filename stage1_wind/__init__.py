@@ -1,0 +1,1 @@
+"""Stage 1: geometry -> occupancy voxel grid; wind import/generation -> ``wind.h5``."""

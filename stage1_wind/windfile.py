@@ -1,0 +1,208 @@
+"""The ``wind.h5`` file: occupancy grid + wind frames (DESIGN.md "Stage 1").
+
+Layout (format ``plumebench.wind``, version :data:`FORMAT_VERSION`):
+
+- root attrs: ``format``, ``format_version``, ``created_by`` (package version),
+  ``scenario`` (TOML text), ``source_files`` (JSON list of ``{"path", "sha256"}``),
+  plus free-form provenance attributes given by the writer;
+- ``/grid``: attrs ``origin`` (3,) [m], ``cell_size`` [m], ``shape`` (3,); dataset
+  ``occupancy`` uint8 ``(nx, ny, nz)`` (labels in :mod:`.grid`);
+- ``/wind/velocity`` float32 ``(n_frames, nx, ny, nz, 3)`` [m/s], one chunk per frame,
+  gzip-compressed; ``/wind`` attrs ``frame_interval`` [s], ``loop`` = ``[from, to]`` frame
+  indices (inclusive) or ``[-1, -1]`` for no looping, ``generator`` (how it was made).
+
+Time to frame mapping (used identically by stage 2 and stage 3, see
+:meth:`WindData.frame_weights`): frame ``f`` holds the wind at time ``f * frame_interval``.
+Without looping the last frame is held for later times.  With ``loop = [a, b]`` the frames
+play ``0, 1, ..., b, a, a+1, ..., b, a, ...``; ``linear`` interpolation blends ``b`` into
+``a`` across the wrap.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from plumebench import __version__
+from plumebench.errors import FileFormatError
+from plumebench.fileio import atomic_output, open_our_h5
+from plumebench.stage1_wind.grid import OBSTACLE, Grid
+
+FORMAT = "plumebench.wind"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class WindData:
+    """An occupancy grid and its wind frames, in memory.
+
+    Attributes
+    ----------
+    grid : Grid
+    occupancy : (nx, ny, nz) uint8
+        Labels (0 free, 1 obstacle, 2 outlet, 3 inlet).
+    velocity : (n_frames, nx, ny, nz, 3) float32
+        Air velocity [m/s] at cell centres; zero in obstacle cells.
+    frame_interval : float
+        Time between frames [s] (> 0; irrelevant for a single frame).
+    loop : (int, int) or None
+        Inclusive frame range that repeats, or None (hold the last frame).
+    attrs : dict
+        Provenance (scenario text, source files, generator, ...).
+    """
+
+    grid: Grid
+    occupancy: np.ndarray
+    velocity: np.ndarray
+    frame_interval: float = 1.0
+    loop: tuple[int, int] | None = None
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.velocity.shape[0])
+
+    def frame_weights(self, t: float, mode: str = "linear") -> tuple[int, int, float]:
+        """Frames and blend weight for time ``t`` [s].
+
+        Returns ``(i0, i1, w)``: the wind at ``t`` is ``(1 - w) * frame[i0] + w * frame[i1]``.
+        ``mode="nearest"`` reproduces GADEN's step-in-time scheme (``w = 0``, frame
+        ``floor(t / frame_interval)`` under the same looping rule).
+        """
+        return frame_weights(t, self.n_frames, self.frame_interval, self.loop, mode)
+
+
+def frame_weights(t: float, n_frames: int, frame_interval: float,
+                  loop: tuple[int, int] | None, mode: str = "linear") -> tuple[int, int, float]:
+    """See :meth:`WindData.frame_weights`; module-level so other stages can reuse it."""
+    if n_frames <= 1:
+        return 0, 0, 0.0
+    f = max(t, 0.0) / frame_interval
+    if loop is None:
+        if f >= n_frames - 1:
+            return n_frames - 1, n_frames - 1, 0.0
+        i0 = int(math.floor(f))
+        i1 = i0 + 1
+        w = f - i0
+    else:
+        a, b = loop
+        if f > b:
+            period = b - a + 1
+            f = a + math.fmod(f - a, period)
+        i0 = int(math.floor(f))
+        w = f - i0
+        i1 = a if i0 >= b else i0 + 1
+    if mode == "nearest":
+        return i0, i0, 0.0
+    if mode != "linear":
+        raise ValueError(f"unknown time interpolation mode {mode!r} (linear, nearest)")
+    return i0, i1, float(w)
+
+
+def write_wind_file(path: str | Path, data: WindData, force: bool = False,
+                    compression_level: int = 4) -> Path:
+    """Write ``data`` to ``path`` atomically (temp file + rename).
+
+    Wind in obstacle cells is forced to zero.  Raises ``PlumebenchError`` if ``path``
+    exists and ``force`` is false, or its folder is not writable.
+    """
+    occ = np.ascontiguousarray(data.occupancy, dtype=np.uint8)
+    vel = np.asarray(data.velocity, dtype=np.float32)
+    if vel.ndim == 4:
+        vel = vel[None]
+    if occ.shape != tuple(data.grid.shape) or vel.shape[1:4] != occ.shape or vel.shape[4] != 3:
+        raise ValueError(f"wind.h5: inconsistent shapes occupancy {occ.shape}, velocity {vel.shape}, "
+                         f"grid {data.grid.shape}")
+    if not np.all(np.isfinite(vel)):
+        raise FileFormatError(f"{path}: wind has NaN or infinite values")
+    vel = vel.copy()
+    vel[:, occ == OBSTACLE] = 0.0
+    with atomic_output(path, force=force) as tmp:
+        with h5py.File(tmp, "w") as fh:
+            _write_root_attrs(fh, data.attrs)
+            write_grid_group(fh, data.grid, occ)
+            write_wind_group(fh, vel, data.frame_interval, data.loop, data.attrs.get("generator", ""),
+                             compression_level)
+    return Path(path)
+
+
+def _write_root_attrs(fh: h5py.File, attrs: dict[str, Any]) -> None:
+    fh.attrs["format"] = FORMAT
+    fh.attrs["format_version"] = FORMAT_VERSION
+    fh.attrs["created_by"] = f"plumebench {__version__}"
+    fh.attrs["scenario"] = attrs.get("scenario", "")
+    fh.attrs["source_files"] = json.dumps(attrs.get("source_files", []))
+    for key, value in attrs.items():
+        if key in ("scenario", "source_files", "generator"):
+            continue
+        fh.attrs[key] = value if not isinstance(value, (dict, list)) else json.dumps(value)
+
+
+def write_grid_group(fh: h5py.File, grid: Grid, occupancy: np.ndarray) -> None:
+    """Create ``/grid`` in an open file (also used by stage 2 to copy it)."""
+    g = fh.create_group("grid")
+    g.attrs["origin"] = np.asarray(grid.origin, dtype=np.float64)
+    g.attrs["cell_size"] = float(grid.cell_size)
+    g.attrs["shape"] = np.asarray(grid.shape, dtype=np.int64)
+    g.create_dataset("occupancy", data=occupancy, compression="gzip", compression_opts=4)
+
+
+def write_wind_group(fh: h5py.File, velocity: np.ndarray, frame_interval: float,
+                     loop: tuple[int, int] | None, generator: str = "",
+                     compression_level: int = 4) -> None:
+    """Create ``/wind`` in an open file."""
+    w = fh.create_group("wind")
+    w.attrs["frame_interval"] = float(frame_interval)
+    w.attrs["loop"] = np.asarray(loop if loop is not None else (-1, -1), dtype=np.int64)
+    w.attrs["generator"] = generator
+    chunks = (1,) + tuple(velocity.shape[1:])
+    w.create_dataset("velocity", data=velocity, chunks=chunks, compression="gzip",
+                     compression_opts=compression_level, shuffle=True)
+
+
+def read_grid_group(fh: h5py.File, where: str = "") -> tuple[Grid, np.ndarray]:
+    """Read ``/grid`` from an open wind or plume file."""
+    try:
+        g = fh["grid"]
+        grid = Grid(tuple(g.attrs["origin"]), float(g.attrs["cell_size"]), tuple(g.attrs["shape"]))
+        occ = g["occupancy"][...]
+    except KeyError as exc:
+        raise FileFormatError(f"{where}: missing grid data ({exc.args[0] if exc.args else 'grid'})") from None
+    if occ.shape != grid.shape:
+        raise FileFormatError(f"{where}: /grid/occupancy shape {occ.shape} != grid shape {grid.shape}")
+    return grid, occ
+
+
+def read_wind_group(fh: h5py.File, where: str = "") -> tuple[np.ndarray, float, tuple[int, int] | None, str]:
+    """Read ``/wind`` from an open wind or plume file: velocity, frame_interval, loop, generator."""
+    try:
+        w = fh["wind"]
+        vel = w["velocity"][...]
+        interval = float(w.attrs["frame_interval"])
+        loop_attr = tuple(int(v) for v in w.attrs["loop"])
+    except KeyError as exc:
+        raise FileFormatError(f"{where}: missing wind data ({exc.args[0] if exc.args else 'wind'})") from None
+    loop = None if loop_attr[0] < 0 else loop_attr
+    gen = w.attrs.get("generator", "")
+    return vel, interval, loop, gen.decode() if isinstance(gen, bytes) else str(gen)
+
+
+def read_wind_file(path: str | Path) -> WindData:
+    """Read a whole ``wind.h5`` into memory (raises FileFormatError for bad files)."""
+    where = str(path)
+    with open_our_h5(path, FORMAT, FORMAT_VERSION) as fh:
+        grid, occ = read_grid_group(fh, where)
+        vel, interval, loop, gen = read_wind_group(fh, where)
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in fh.attrs.items()}
+    attrs["generator"] = gen
+    if vel.ndim != 5 or vel.shape[1:4] != grid.shape or vel.shape[4] != 3:
+        raise FileFormatError(f"{where}: /wind/velocity shape {vel.shape} does not match grid {grid.shape}")
+    if loop is not None and not (0 <= loop[0] <= loop[1] < vel.shape[0]):
+        raise FileFormatError(f"{where}: /wind loop {loop} outside 0..{vel.shape[0] - 1}")
+    return WindData(grid, occ, vel, interval, loop, attrs)

@@ -1,0 +1,1 @@
+"""Stage 3: plume playback, simulated sensors, robot + navigation, trial runner, logs."""
