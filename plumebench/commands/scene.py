@@ -1,0 +1,3 @@
+"""CLI command: plumebench scene (procedural scene -> STL)."""
+
+COMMANDS: list = []
