@@ -36,7 +36,10 @@ class DoorSpec:
     role: Literal["inlet", "outlet"] = "outlet"
 
     def validate(self):
-        BoxSpec.validate(self)  # same rule
+        if any(a > b for a, b in zip(self.min, self.max)) or \
+                sum(a < b for a, b in zip(self.min, self.max)) < 2:
+            raise FieldError("max", "must be >= min on every axis and > min on the two axes of the "
+                                    f"opening, got min {self.min} max {self.max}")
 
 
 @dataclass(frozen=True)
