@@ -1,0 +1,1 @@
+"""Dataset tools: info, validate, export-grid (glue over the stages)."""

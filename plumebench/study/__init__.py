@@ -1,0 +1,1 @@
+"""The thesis study: experiments, statistics, reports and figures (glue over the stages)."""
