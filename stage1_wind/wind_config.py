@@ -21,7 +21,14 @@ class WindConfig:
       seeded fluctuation (``speed_std`` [m/s], ``direction_std_deg``, ``correlation_time`` [s])
       or a periodic meander (``meander_amplitude_deg``, ``meander_period`` [s]);
     - ``steady``: potential flow from inlet cells (speed ``inlet_speed`` [m/s]) to outlets;
-    - ``csv``: ParaView cell-centre CSV exports ``<csv_prefix>_<i>.csv``.
+    - ``csv``: ParaView cell-centre CSV exports ``<csv_prefix>_<i>.csv`` (path relative to
+      the scenario file; a prefix naming one existing ``.csv`` file is a single frame),
+      frame ``i`` at ``i * frame_interval``.
+
+    ``loop = [from, to]`` (inclusive frame indices) repeats those frames after the last one
+    (homogeneous and csv wind); without it the last frame holds.  Wind frames are at
+    ``t = 0, frame_interval, ...``; homogeneous wind has ``floor(duration / frame_interval) + 1``
+    frames.  Reference: ``docs/sections/wind.md``.
     """
 
     type: Literal["uniform", "homogeneous", "steady", "csv"] = "uniform"

@@ -4,7 +4,10 @@ Layout (format ``plumebench.wind``, version :data:`FORMAT_VERSION`):
 
 - root attrs: ``format``, ``format_version``, ``created_by`` (package version),
   ``scenario`` (TOML text), ``source_files`` (JSON list of ``{"path", "sha256"}``),
-  plus free-form provenance attributes given by the writer;
+  ``content_sha256`` (:mod:`plumebench.checksum`, over every dataset and attribute),
+  plus free-form provenance attributes given by the writer (``build_wind`` adds
+  ``scenario_name``, ``wind_config`` (JSON), ``plumebench_version`` and per-type
+  diagnostics such as ``csv_points_outside`` or ``flow_inlet_flux`` [m^3/s]);
 - ``/grid``: attrs ``origin`` (3,) [m], ``cell_size`` [m], ``shape`` (3,); dataset
   ``occupancy`` uint8 ``(nx, ny, nz)`` (labels in :mod:`.grid`);
 - ``/wind/velocity`` float32 ``(n_frames, nx, ny, nz, 3)`` [m/s], one chunk per frame,
@@ -106,30 +109,56 @@ def frame_weights(t: float, n_frames: int, frame_interval: float,
 
 
 def write_wind_file(path: str | Path, data: WindData, force: bool = False,
-                    compression_level: int = 4) -> Path:
+                    compression_level: int = 4, progress=None) -> Path:
     """Write ``data`` to ``path`` atomically (temp file + rename).
 
-    Wind in obstacle cells is forced to zero.  Raises ``PlumebenchError`` if ``path``
-    exists and ``force`` is false, or its folder is not writable.
+    Wind in obstacle cells is forced to zero.  ``data.velocity`` may be an ndarray or any
+    array-like with ``shape`` and integer frame indexing (e.g.
+    :class:`~plumebench.stage1_wind.generators.HomogeneousFrames`); frames are written one at
+    a time, so the whole stack never needs to be in memory.  ``progress`` (callable
+    ``(frames_done, n_frames)``) is called after each frame.  The root attribute
+    ``content_sha256`` (:mod:`plumebench.checksum`) is stored last.
+
+    Raises ``PlumebenchError`` if ``path`` exists and ``force`` is false, or its folder is
+    not writable; ``FileFormatError`` for NaN/inf wind.
     """
     occ = np.ascontiguousarray(data.occupancy, dtype=np.uint8)
-    vel = np.asarray(data.velocity, dtype=np.float32)
-    if vel.ndim == 4:
-        vel = vel[None]
-    if occ.shape != tuple(data.grid.shape) or vel.shape[1:4] != occ.shape or vel.shape[4] != 3:
-        raise ValueError(f"wind.h5: inconsistent shapes occupancy {occ.shape}, velocity {vel.shape}, "
+    vel = data.velocity
+    if not hasattr(vel, "shape") or not hasattr(vel, "__getitem__"):
+        vel = np.asarray(vel, dtype=np.float32)
+    if len(vel.shape) == 4:
+        vel = np.asarray(vel, dtype=np.float32)[None]
+    shape = tuple(vel.shape)
+    if occ.shape != tuple(data.grid.shape) or len(shape) != 5 or shape[1:4] != occ.shape or shape[4] != 3:
+        raise ValueError(f"wind.h5: inconsistent shapes occupancy {occ.shape}, velocity {shape}, "
                          f"grid {data.grid.shape}")
-    if not np.all(np.isfinite(vel)):
-        raise FileFormatError(f"{path}: wind has NaN or infinite values")
-    vel = vel.copy()
-    vel[:, occ == OBSTACLE] = 0.0
+    solid = occ == OBSTACLE
+
+    def frames():
+        for i in range(shape[0]):
+            frame = np.array(vel[i], dtype=np.float32)  # a copy: zeroing must not touch the caller's data
+            if not np.all(np.isfinite(frame)):
+                raise FileFormatError(f"{path}: wind frame {i} has NaN or infinite values")
+            frame[solid] = 0.0
+            yield frame
+
     with atomic_output(path, force=force) as tmp:
         with h5py.File(tmp, "w") as fh:
             _write_root_attrs(fh, data.attrs)
             write_grid_group(fh, data.grid, occ)
-            write_wind_group(fh, vel, data.frame_interval, data.loop, data.attrs.get("generator", ""),
-                             compression_level)
+            write_wind_group(fh, frames(), data.frame_interval, data.loop, data.attrs.get("generator", ""),
+                             compression_level, shape=shape, progress=progress)
+            _stamp_checksum(fh)
     return Path(path)
+
+
+def _stamp_checksum(fh: h5py.File) -> None:
+    """Store the content checksum when the checksum module is available."""
+    try:
+        from plumebench.checksum import stamp_checksum
+    except ImportError:  # older trees without plumebench.checksum
+        return
+    stamp_checksum(fh)
 
 
 def _write_root_attrs(fh: h5py.File, attrs: dict[str, Any]) -> None:
@@ -153,17 +182,36 @@ def write_grid_group(fh: h5py.File, grid: Grid, occupancy: np.ndarray) -> None:
     g.create_dataset("occupancy", data=occupancy, compression="gzip", compression_opts=4)
 
 
-def write_wind_group(fh: h5py.File, velocity: np.ndarray, frame_interval: float,
+def write_wind_group(fh: h5py.File, velocity, frame_interval: float,
                      loop: tuple[int, int] | None, generator: str = "",
-                     compression_level: int = 4) -> None:
-    """Create ``/wind`` in an open file."""
+                     compression_level: int = 4, shape: tuple[int, ...] | None = None,
+                     progress=None) -> None:
+    """Create ``/wind`` in an open file.
+
+    ``velocity`` is an ``(n_frames, nx, ny, nz, 3)`` array, or an iterable of
+    ``(nx, ny, nz, 3)`` frames together with ``shape`` (written one chunk at a time).
+    """
     w = fh.create_group("wind")
     w.attrs["frame_interval"] = float(frame_interval)
     w.attrs["loop"] = np.asarray(loop if loop is not None else (-1, -1), dtype=np.int64)
     w.attrs["generator"] = generator
-    chunks = (1,) + tuple(velocity.shape[1:])
-    w.create_dataset("velocity", data=velocity, chunks=chunks, compression="gzip",
-                     compression_opts=compression_level, shuffle=True)
+    if shape is None:
+        velocity = np.asarray(velocity, dtype=np.float32)
+        shape = velocity.shape
+    shape = tuple(int(v) for v in shape)
+    chunks = (1,) + shape[1:]
+    ds = w.create_dataset("velocity", shape=shape, dtype=np.float32, chunks=chunks, compression="gzip",
+                          compression_opts=compression_level, shuffle=True)
+    frames = velocity if not isinstance(velocity, np.ndarray) else (velocity[i] for i in range(shape[0]))
+    n = 0
+    for n, frame in enumerate(frames, start=1):
+        if n > shape[0]:
+            raise ValueError(f"write_wind_group: more frames than shape {shape}")
+        ds[n - 1] = frame
+        if progress is not None:
+            progress(n, shape[0])
+    if n != shape[0]:
+        raise ValueError(f"write_wind_group: got {n} frames, shape says {shape[0]}")
 
 
 def read_grid_group(fh: h5py.File, where: str = "") -> tuple[Grid, np.ndarray]:

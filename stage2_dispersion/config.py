@@ -43,7 +43,14 @@ class SourceConfig:
 
 @dataclass(frozen=True)
 class DispersionConfig:
-    """``[dispersion]``: time stepping and the filament model's shared parameters."""
+    """``[dispersion]``: time stepping and the filament model's shared parameters.
+
+    ``boundary``: what the grid's outer faces do to a filament crossing them: ``outlet``
+    removes it (counted as removed), ``wall`` makes it slide like an obstacle.
+    ``output_mantissa_bits`` < 23 rounds the stored filament coordinates and widths to that
+    many mantissa bits (relative error <= 2^-(bits+1)), which makes the file much smaller;
+    the simulation itself always runs in float64.
+    """
 
     dt: float = spec(0.1, gt=0, doc="time step [s]")
     snapshot_interval: float = spec(0.5, gt=0, doc="time between saved snapshots [s]")
@@ -60,3 +67,7 @@ class DispersionConfig:
     seed: int = spec(0, ge=0, doc="random seed")
     concentration_grid: Literal["none", "volume", "slice"] = "none"
     slice_height: float = spec(0.5, doc="height of the optional 2-D concentration slice [m]")
+    cutoff_sigmas: float = spec(3.0, gt=0, doc="concentration grid: filament cutoff radius [sigma]")
+    boundary: Literal["outlet", "wall"] = "outlet"
+    output_mantissa_bits: int = spec(12, ge=8, le=23,
+                                     doc="mantissa bits kept of the stored x, y, z, sigma (23 = lossless float32)")

@@ -18,7 +18,8 @@ Layout (format ``plumebench.plume``, version :data:`FORMAT_VERSION`):
   ``/snapshots/released`` and ``/snapshots/removed`` float64 (n, n_sources): cumulative
   moles released and removed (outlets, domain exit) up to each snapshot;
 - optional ``/concentration`` float32 ``(n, n_gas, nx, ny, nz)`` (``volume``) or
-  ``(n, n_gas, nx, ny)`` (``slice``, attr ``height`` [m]) [ppm], one chunk per snapshot.
+  ``(n, n_gas, nx, ny)`` (``slice``, attr ``height`` [m]) [ppm], one chunk per snapshot
+  (attrs ``kind``, ``units``, ``cutoff_sigmas``).
 
 Filament concentration (Farrell et al. 2002):
 ``C_i(x) = c0_ppm * (sigma0 / sigma_i)^3 * exp(-r^2 / (2 sigma_i^2))`` [ppm].
@@ -168,6 +169,10 @@ class PlumeWriter:
     stays bounded whatever the duration.  Write into a temporary path (see
     :func:`plumebench.fileio.atomic_output`) and rename when complete.
 
+    ``/snapshots/filaments`` is chunked by column (``(chunk_rows, 1)``, byte shuffle before
+    the compressor), which compresses far better than row chunks, and rows are buffered so
+    that each chunk is compressed once (at most ``chunk_rows`` rows are held in memory).
+
     Parameters
     ----------
     path : path
@@ -180,18 +185,24 @@ class PlumeWriter:
         Root attributes (seed, parameters as a dict -> JSON, scenario text, wind_sha256,
         stationary_window, ...).
     compression : str
-        ``"gzip"`` (default; every HDF5 tool reads it) or ``"zstd"`` (needs hdf5plugin).
+        ``"gzip"`` (default; every HDF5 tool reads it), ``"zstd"`` (needs hdf5plugin) or
+        ``"none"``.
     chunk_rows : int
         Rows per chunk of ``/snapshots/filaments``.
+    concentration : dict or None
+        ``{"kind": "volume" | "slice", "n_gas": int, "height": float [m]}`` to create the
+        optional ``/concentration`` dataset (then pass ``concentration=`` to :meth:`append`).
     """
 
     def __init__(self, path: str | Path, grid: Grid, occupancy: np.ndarray, wind_velocity: np.ndarray,
                  wind_frame_interval: float, wind_loop: tuple[int, int] | None, sources: np.ndarray,
                  gases: list[str], attrs: dict[str, Any], wind_generator: str = "",
-                 compression: str = "gzip", chunk_rows: int = 16384):
+                 compression: str = "gzip", chunk_rows: int = 65536,
+                 concentration: dict[str, Any] | None = None):
         from plumebench import __version__
         from plumebench.stage1_wind.windfile import write_grid_group, write_wind_group
 
+        filt = _compression_kwargs(compression)
         self.fh = h5py.File(path, "w")
         self.n_sources = len(sources)
         fh = self.fh
@@ -200,6 +211,7 @@ class PlumeWriter:
         fh.attrs["created_by"] = f"plumebench {__version__}"
         fh.attrs["gases"] = json.dumps(list(gases))
         fh.attrs["complete"] = 0
+        fh.attrs["compression"] = compression
         for key, value in attrs.items():
             fh.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
         write_grid_group(fh, grid, occupancy)
@@ -207,47 +219,144 @@ class PlumeWriter:
                          wind_loop, wind_generator)
         fh.create_dataset("sources", data=sources)
         snaps = fh.create_group("snapshots")
-        self._filter = _compression_kwargs(compression)
         snaps.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(4096,))
         offsets = snaps.create_dataset("offsets", shape=(1,), maxshape=(None,), dtype="i8", chunks=(4096,))
         offsets[0] = 0
-        snaps.create_dataset("filaments", shape=(0, len(FILAMENT_COLUMNS)), maxshape=(None, len(FILAMENT_COLUMNS)),
-                             dtype="f4", chunks=(chunk_rows, len(FILAMENT_COLUMNS)), **self._filter)
+        ncol = len(FILAMENT_COLUMNS)
+        snaps.create_dataset("filaments", shape=(0, ncol), maxshape=(None, ncol), dtype="f4",
+                             chunks=(chunk_rows, 1), shuffle=compression != "none", **filt)
+        snaps["filaments"].attrs["columns"] = json.dumps(list(FILAMENT_COLUMNS))
         for name in ("released", "removed"):
             snaps.create_dataset(name, shape=(0, self.n_sources), maxshape=(None, self.n_sources),
                                  dtype="f8", chunks=(1024, max(self.n_sources, 1)))
+        if concentration is not None:
+            nx, ny, nz = grid.shape
+            spatial = (nx, ny, nz) if concentration["kind"] == "volume" else (nx, ny)
+            n_gas = int(concentration["n_gas"])
+            ds = fh.create_dataset("concentration", shape=(0, n_gas) + spatial,
+                                   maxshape=(None, n_gas) + spatial, dtype="f4",
+                                   chunks=(1, n_gas) + spatial, **filt)
+            ds.attrs["kind"] = concentration["kind"]
+            ds.attrs["units"] = "ppm"
+            if concentration["kind"] == "slice":
+                ds.attrs["height"] = float(concentration["height"])
+            if "cutoff_sigmas" in concentration:
+                ds.attrs["cutoff_sigmas"] = float(concentration["cutoff_sigmas"])
         self.n_snapshots = 0
         self.n_rows = 0
+        self._init_buffer(chunk_rows, 0)
+
+    def _init_buffer(self, chunk_rows: int, n_rows: int) -> None:
+        # Rows [_aligned, n_rows) live in _buf; everything before is in the file in full chunks.
+        # Dataset handles are looked up once (h5py lookups cost ~0.1 ms each).
+        self._ds = {name: self.fh["snapshots"][name] for name in ("time", "offsets", "filaments", "released", "removed")}
+        self._conc = self.fh["concentration"] if "concentration" in self.fh else None
+        self.chunk_rows = chunk_rows
+        self._buf = np.zeros((chunk_rows, len(FILAMENT_COLUMNS)), dtype=np.float32)
+        self._aligned = (n_rows // chunk_rows) * chunk_rows
+        self.n_rows = n_rows
+        tail = n_rows - self._aligned
+        if tail:
+            self._buf[:tail] = self.fh["snapshots/filaments"][self._aligned:n_rows]
+
+    @classmethod
+    def reopen(cls, path: str | Path, n_snapshots: int) -> "PlumeWriter":
+        """Reopen a partial file written by this class to continue appending after its first
+        ``n_snapshots`` snapshots (later ones, if any, are cut off: resume support)."""
+        self = cls.__new__(cls)
+        self.fh = h5py.File(path, "r+")
+        try:
+            snaps = self.fh["snapshots"]
+            self.n_sources = int(self.fh["sources"].shape[0])
+            have = int(snaps["time"].shape[0])
+            if have < n_snapshots:
+                raise FileFormatError(f"{path}: partial file holds {have} snapshots, "
+                                      f"its checkpoint expects {n_snapshots}")
+            rows = int(snaps["offsets"][n_snapshots])
+            fil = snaps["filaments"]
+            if fil.shape[0] < rows:
+                raise FileFormatError(f"{path}: partial file holds {fil.shape[0]} filament rows, "
+                                      f"its checkpoint expects {rows}")
+            snaps["time"].resize((n_snapshots,))
+            snaps["offsets"].resize((n_snapshots + 1,))
+            for name in ("released", "removed"):
+                snaps[name].resize((n_snapshots, self.n_sources))
+            if "concentration" in self.fh:
+                ds = self.fh["concentration"]
+                ds.resize((n_snapshots,) + ds.shape[1:])
+            self.n_snapshots = n_snapshots
+            self._init_buffer(int(fil.chunks[0]), rows)
+            fil.resize((rows, len(FILAMENT_COLUMNS)))
+        except BaseException:
+            self.fh.close()
+            raise
+        return self
+
+    def _write_rows(self, rows: np.ndarray) -> None:
+        fil = self._ds["filaments"]
+        cr = self.chunk_rows
+        done = 0
+        while done < len(rows):
+            tail = self.n_rows - self._aligned
+            take = min(cr - tail, len(rows) - done)
+            self._buf[tail:tail + take] = rows[done:done + take]
+            done += take
+            self.n_rows += take
+            if self.n_rows - self._aligned == cr:  # a full chunk: compress it once
+                fil.resize((self._aligned + cr, fil.shape[1]))
+                fil[self._aligned:self._aligned + cr] = self._buf
+                self._aligned += cr
+
+    def flush(self) -> None:
+        """Write the buffered rows and push everything to disk (before each checkpoint)."""
+        fil = self._ds["filaments"]
+        tail = self.n_rows - self._aligned
+        fil.resize((self.n_rows, fil.shape[1]))
+        if tail:
+            fil[self._aligned:self.n_rows] = self._buf[:tail]
+        self.fh.flush()
 
     def append(self, time: float, filaments: np.ndarray, released: np.ndarray | None = None,
-               removed: np.ndarray | None = None) -> None:
-        """Append one snapshot: ``filaments`` (m, 5) float32 = x, y, z, sigma, source."""
-        snaps = self.fh["snapshots"]
+               removed: np.ndarray | None = None, concentration: np.ndarray | None = None) -> None:
+        """Append one snapshot: ``filaments`` (m, 5) float32 = x, y, z, sigma, source;
+        ``concentration`` (n_gas, nx, ny[, nz]) [ppm] when the file has ``/concentration``."""
+        snaps = self._ds
         fil = np.asarray(filaments, dtype=np.float32).reshape(-1, len(FILAMENT_COLUMNS))
-        n, m = self.n_snapshots, fil.shape[0]
+        n = self.n_snapshots
         snaps["time"].resize((n + 1,))
         snaps["time"][n] = time
-        if m:
-            snaps["filaments"].resize((self.n_rows + m, len(FILAMENT_COLUMNS)))
-            snaps["filaments"][self.n_rows:self.n_rows + m] = fil
-        self.n_rows += m
+        self._write_rows(fil)
         snaps["offsets"].resize((n + 2,))
         snaps["offsets"][n + 1] = self.n_rows
         for name, value in (("released", released), ("removed", removed)):
             snaps[name].resize((n + 1, self.n_sources))
             snaps[name][n] = np.zeros(self.n_sources) if value is None else value
+        if self._conc is not None:
+            ds = self._conc
+            if concentration is None:
+                raise ValueError("this plume file has /concentration: pass concentration= to append")
+            ds.resize((n + 1,) + ds.shape[1:])
+            ds[n] = np.asarray(concentration, dtype=np.float32).reshape(ds.shape[1:])
         self.n_snapshots += 1
 
     def finish(self, extra_attrs: dict[str, Any] | None = None) -> None:
-        """Mark the file complete and close it."""
+        """Write the buffered rows, mark the file complete and close it."""
+        self.flush()
         for key, value in (extra_attrs or {}).items():
             self.fh.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
         self.fh.attrs["complete"] = 1
+        # Content checksum (verified by `plumebench validate`), stamped last.
+        from plumebench.checksum import stamp_checksum
+        stamp_checksum(self.fh)
         self.fh.close()
 
     def close(self) -> None:
+        """Close without marking complete (buffered rows are written first when possible)."""
         if self.fh.id.valid:
-            self.fh.close()
+            try:
+                self.flush()
+            finally:
+                self.fh.close()
 
 
 def _compression_kwargs(compression: str) -> dict[str, Any]:

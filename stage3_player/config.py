@@ -20,6 +20,13 @@ class RobotConfig:
     max_speed: float = spec(0.4, gt=0, doc="max linear speed [m/s]")
     max_angular_speed: float = spec(1.0, gt=0, doc="max angular speed [rad/s]")
     control_rate: float = spec(10.0, gt=0, doc="control ticks per second [Hz]")
+    floor_height: float = spec(0.0, doc="height of the floor the robot drives on [m]; the "
+                                        "navigation map takes obstacles between it and the sensor height")
+
+    def validate(self):
+        if self.sensor_height <= self.floor_height:
+            raise FieldError("sensor_height", f"must be above floor_height ({self.floor_height} m), "
+                                              f"got {self.sensor_height} m")
 
 
 @dataclass(frozen=True)
@@ -39,6 +46,7 @@ class MOXConfig:
     model: Literal["TGS2620", "TGS2600", "TGS2611", "TGS2610", "TGS2612"] = "TGS2620"
     rate: float = spec(10.0, gt=0, doc="samples per second [Hz]")
     noise_std: float = spec(0.0, ge=0, doc="relative noise on Rs [fraction]")
+    calibration_gas: str | None = None  # gas assumed when converting Rs to ppm (default: the plume's first gas)
 
 
 @dataclass(frozen=True)
@@ -75,3 +83,9 @@ class TrialConfig:
     seed: int = spec(0, ge=0, doc="base seed of the trials")
     stationary_window: tuple[float, float] | None = None  # [t0, t1] of the plume [s]
     require_gas_at_start: bool = True
+
+    def validate(self):
+        if self.stationary_window is not None:
+            t0, t1 = self.stationary_window
+            if not 0 <= t0 <= t1:
+                raise FieldError("stationary_window", f"must satisfy 0 <= t0 <= t1 [s], got {[t0, t1]}")

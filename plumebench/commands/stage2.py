@@ -1,3 +1,35 @@
-"""CLI commands (stage2)."""
+"""CLI commands (stage2): ``plumebench disperse``."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+import click
+
+
+@click.command("disperse")
+@click.argument("wind_file", type=click.Path(dir_okay=False))
+@click.argument("scenario")
+@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False),
+              help="plume file to write (plume.h5)")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="random seed (default: [dispersion].seed)")
+@click.option("--duration", type=float, default=None,
+              help="seconds of snapshots after the warm-up (default: [dispersion].duration)")
+@click.option("--resume", is_flag=True, help="continue an interrupted run from OUTPUT.checkpoint")
+@click.option("--force", is_flag=True, help="overwrite an existing output")
+@click.option("--compression", type=click.Choice(["gzip", "zstd", "none"]), default="gzip", show_default=True,
+              help="HDF5 filter for the snapshots (zstd needs hdf5plugin)")
+@click.option("--quiet", is_flag=True, help="no progress bar")
+def disperse(wind_file, scenario, output, seed, duration, resume, force, compression, quiet):
+    """Simulate the scenario's gas sources in WIND_FILE's flow; write filament snapshots.
+
+    SCENARIO is a built-in name (e.g. exp3_central_obstacle) or a .toml path; its
+    [[sources]] and [dispersion] tables are used.  Ctrl-C keeps a checkpoint that
+    --resume continues from, giving the same data as an uninterrupted run.
+    """
+    from plumebench.stage2_dispersion.run import run_dispersion
+
+    path = run_dispersion(wind_file, scenario, output, seed=seed, duration=duration, resume=resume,
+                          force=force, progress=not quiet, compression=compression)
+    click.echo(f"wrote {path}", err=True)
+
+
+COMMANDS: list = [disperse]

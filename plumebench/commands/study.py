@@ -1,3 +1,133 @@
-"""CLI commands (study)."""
+"""CLI commands (study): ``experiment``, ``study`` and ``demo``."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import click
+
+from plumebench.study.backends import BACKENDS
+
+_common = [
+    click.option("--workers", "-w", type=int, default=None,
+                 help="parallel trial workers (default: number of CPUs, at most 8)"),
+    click.option("--backend", type=click.Choice(BACKENDS), default="process", show_default=True,
+                 help="where trials run: local process pool, this process, or a Dask cluster"),
+    click.option("--scheduler", default=None, metavar="ADDRESS",
+                 help="Dask scheduler address (tcp://host:8786); without it --backend dask starts a local cluster"),
+    click.option("--cache", "cache_root", type=click.Path(), default=None,
+                 help="cache folder of wind/plume files (default $PLUMEBENCH_CACHE or ~/.cache/plumebench)"),
+    click.option("--no-figures", is_flag=True, help="skip the PNG figures"),
+    click.option("--quiet", "-q", is_flag=True, help="no progress bars"),
+]
+
+
+def _options(func):
+    for opt in reversed(_common):
+        func = opt(func)
+    return func
+
+
+def _workers(value: int | None) -> int:
+    return value if value is not None else max(1, min(os.cpu_count() or 1, 8))
+
+
+def _say(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def _print_table(result) -> None:
+    from plumebench.study.report import experiment_table
+
+    click.echo(f"\n{result.name}: {result.trials} trials per algorithm -> {result.folder}")
+    click.echo(experiment_table(result.summaries))
+    for note in result.notes:
+        click.echo(f"- {note}")
+
+
+@click.command("experiment")
+@click.argument("name")
+@click.option("--trials", "-n", type=int, default=None, help="trials per algorithm (default [trial].trials, 50)")
+@click.option("--algorithms", "-a", default=None, help="comma-separated algorithm names (default: the four study algorithms)")
+@click.option("-o", "--output", "out_dir", type=click.Path(), default=None,
+              help="experiment folder (default ./study/NAME)")
+@click.option("--duration", type=float, default=None, help="override the dispersion duration [s]")
+@click.option("--force", is_flag=True, help="discard finished trials in the folder and start over")
+@click.option("--prepare-only", is_flag=True,
+              help="only build (or find) the cached wind.h5 and plume.h5 and print their paths (for job arrays)")
+@_options
+def experiment_command(name, trials, algorithms, out_dir, duration, force, prepare_only, workers, backend,
+                       scheduler, cache_root, no_figures, quiet):
+    """Run experiment NAME (a built-in scenario or a .toml path): stages 1-2 once (cached),
+    then seeded trials per algorithm; writes trials.csv, summary.csv, summary.md, figures.
+
+    Re-running the same command continues an interrupted experiment."""
+    from plumebench.study.experiment import run_experiment
+
+    if prepare_only:
+        from plumebench.errors import ConfigError
+        from plumebench.scenario import load_scenario
+        from plumebench.study.cache import prepare
+
+        try:
+            scenario = load_scenario(name)
+        except ConfigError as exc:
+            raise ConfigError(f"unknown experiment: {exc}") from None
+        prepared = prepare(scenario, cache_root, duration=duration, progress=not quiet, log=_say)
+        click.echo(f"wind: {prepared.wind_path}\nplume: {prepared.plume_path}\nseed: {scenario.trial.seed}")
+        return
+    workers = _workers(workers)
+    out = Path(out_dir) if out_dir else Path("study") / Path(name).stem
+    t0 = time.perf_counter()
+    result = run_experiment(name, out, trials=trials, workers=workers, algorithms=algorithms, backend=backend,
+                            scheduler=scheduler, cache_root=cache_root, duration=duration,
+                            figures=not no_figures, force=force, progress=not quiet, log=_say)
+    _print_table(result)
+    for fig in result.figures:
+        click.echo(f"figure: {fig}")
+    click.echo(f"wall time {time.perf_counter() - t0:.1f} s on {workers} worker(s) ({backend})")
+
+
+@click.command("study")
+@click.option("-o", "--output", "out_dir", type=click.Path(), default="study", show_default=True,
+              help="study folder: one subfolder per experiment, report.md, timing.json")
+@click.option("--trials", "-n", type=int, default=None, help="trials per algorithm and experiment (default 50)")
+@_options
+def study_command(out_dir, trials, workers, backend, scheduler, cache_root, no_figures, quiet):
+    """Run the thesis' four experiments with every algorithm and write report.md."""
+    from plumebench.study.study import run_study
+
+    workers = _workers(workers)
+    results, timing = run_study(out_dir, trials=trials, workers=workers, backend=backend, scheduler=scheduler,
+                                cache_root=cache_root, figures=not no_figures, progress=not quiet, log=_say)
+    for result in results:
+        _print_table(result)
+    click.echo(f"\nreport: {Path(out_dir) / 'report.md'}")
+    click.echo(f"total wall time {timing['total_wall_seconds']:.1f} s on {workers} worker(s) ({backend}); "
+               f"timing: {Path(out_dir) / 'timing.json'}")
+
+
+@click.command("demo")
+@click.option("-o", "--output", "out_dir", type=click.Path(), default="plumebench-demo",
+              show_default=True, help="demo folder")
+@click.option("--trials", "-n", type=int, default=3, show_default=True, help="trials per algorithm")
+@_options
+def demo_command(out_dir, trials, workers, backend, scheduler, cache_root, no_figures, quiet):
+    """Experiment 3 (central obstacle) with a few trials per algorithm: the quick look."""
+    from plumebench.study.study import DEMO_DURATION, run_demo
+
+    workers = _workers(workers)
+    t0 = time.perf_counter()
+    result = run_demo(out_dir, trials=trials, workers=workers, duration=DEMO_DURATION, backend=backend,
+                      scheduler=scheduler, cache_root=cache_root, figures=not no_figures,
+                      progress=not quiet, log=_say)
+    _print_table(result)
+    for fig in result.figures:
+        click.echo(f"figure: {fig}")
+    click.echo(f"wall time {time.perf_counter() - t0:.1f} s on {workers} worker(s); "
+               f"trials in {result.folder / 'trials.csv'}")
+
+
+COMMANDS = [experiment_command, study_command, demo_command]

@@ -1,0 +1,201 @@
+"""One trial as a pure function of a small, picklable spec (spawn- and Dask-safe).
+
+A :class:`TrialSpec` names the scenario (path + text), the plume file, the algorithm, its
+seed and index, and *by reference* the trial function and the plume opener.  The top-level
+:func:`execute_trial` runs in any process: it opens the plume once per process (read-only,
+no file locking; cached in a module global), runs the trial, and turns an exception raised by
+the trial into an error row with a one-line cause, so one bad trial never stops the rest.
+
+Seeds: trial ``i`` of an experiment runs with seed ``[trial].seed + i`` for every algorithm
+(:func:`trial_seed`).  The same seed for all algorithms is deliberate: the trial runner
+derives the plume phase (start offset) and the sensor noise from it, so algorithm A's trial
+``i`` and algorithm B's trial ``i`` face the same plume (common random numbers, a paired
+comparison), and a job array calling ``plumebench run ... --seed S --trial-index I``
+reproduces the very same row.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+#: Trial function and plume opener used when none is injected ("module:function").
+DEFAULT_TRIAL_FUNCTION = "plumebench.study.trials:stage3_trial"
+DEFAULT_PLUME_OPENER = "plumebench.study.trials:open_player"
+
+#: Fields every row has (the stage 3 runner's ``TrialResult.to_row``), in CSV order.
+ROW_FIELDS = ("algorithm", "seed", "trial_index", "success", "time", "distance",
+              "optimal_path_length", "estimate_x", "estimate_y", "estimate_error", "declared",
+              "stop_reason", "gas_at_start", "start_offset", "error")
+
+
+def trial_seed(base_seed: int, trial_index: int) -> int:
+    """Seed of trial ``trial_index`` (the same for every algorithm; see the module doc)."""
+    return int(base_seed) + int(trial_index)
+
+
+def reference_name(func: Callable | str) -> str:
+    """``"module:qualname"`` of an importable top-level function (or the string itself)."""
+    if isinstance(func, str):
+        return func
+    module, qualname = getattr(func, "__module__", None), getattr(func, "__qualname__", "")
+    if not module or "<" in qualname:
+        raise ValueError(f"{func!r}: trial functions must be importable top-level functions")
+    return f"{module}:{qualname}"
+
+
+_RESOLVED: dict[str, Callable] = {}
+
+
+def resolve(reference: str) -> Callable:
+    """Import ``"module:qualname"``."""
+    fn = _RESOLVED.get(reference)
+    if fn is None:
+        module, _, qualname = reference.partition(":")
+        obj: Any = importlib.import_module(module)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+        fn = _RESOLVED[reference] = obj
+    return fn
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything a worker needs for one trial; small and picklable.
+
+    Attributes
+    ----------
+    scenario_path : str
+        The scenario file (anchors relative paths; names it in errors).
+    scenario_text : str
+        Its TOML text (workers parse it, so they need not see the same file system layout).
+    plume_path : str
+        The plume file; opened read-only without locking by each worker process.
+    algorithm : str
+    seed : int
+    trial_index : int
+    params : dict
+        Parameter overrides on top of the scenario's ``[algorithms.<name>]`` table.
+    trial_function, plume_opener : str
+        ``"module:function"`` references (see :data:`DEFAULT_TRIAL_FUNCTION`).
+    record_path : bool
+        Ask the runner for path samples (for figures).
+    """
+
+    scenario_path: str
+    scenario_text: str
+    plume_path: str
+    algorithm: str
+    seed: int
+    trial_index: int
+    params: dict = field(default_factory=dict)
+    trial_function: str = DEFAULT_TRIAL_FUNCTION
+    plume_opener: str = DEFAULT_PLUME_OPENER
+    record_path: bool = True
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return (self.algorithm, self.trial_index)
+
+
+# Per-process caches: one open plume and one parsed scenario per process, whatever the
+# number of trials it runs (h5py objects cannot be pickled, so each process opens its own).
+_PLUMES: dict[tuple[str, str], Any] = {}
+_SCENARIOS: dict[tuple[str, int], Any] = {}
+OPEN_COUNT = {"plume": 0}
+
+
+def worker_plume(opener: str, plume_path: str) -> Any:
+    """The process' open plume for ``plume_path`` (opened on first use)."""
+    key = (opener, plume_path)
+    if key not in _PLUMES:
+        _PLUMES[key] = resolve(opener)(plume_path)
+        OPEN_COUNT["plume"] += 1
+    return _PLUMES[key]
+
+
+def worker_scenario(path: str, text: str) -> Any:
+    """The process' parsed scenario for (path, text)."""
+    key = (path, hash(text))
+    if key not in _SCENARIOS:
+        from plumebench.scenario import parse_scenario_text
+
+        _SCENARIOS[key] = parse_scenario_text(text, Path(path))
+    return _SCENARIOS[key]
+
+
+def close_worker_plumes() -> None:
+    """Close the plumes this process opened (best effort)."""
+    for plume in _PLUMES.values():
+        close = getattr(plume, "close", None)
+        if callable(close):
+            try:
+                close()
+            except Exception:
+                pass
+    _PLUMES.clear()
+
+
+def one_line(exc: BaseException) -> str:
+    """``Type: message`` on one line, shortened to 300 characters."""
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def error_row(spec: TrialSpec, cause: str) -> dict:
+    """The row of a trial whose code raised: no outcome, the cause in ``error``."""
+    row = {name: None for name in ROW_FIELDS}
+    row.update(algorithm=spec.algorithm, seed=spec.seed, trial_index=spec.trial_index,
+               success=False, declared=False, stop_reason="error", error=cause, path=[])
+    return row
+
+
+def execute_trial(spec: TrialSpec) -> dict:
+    """Run one trial in this process; top-level, so spawn/forkserver/Dask can import it.
+
+    Returns
+    -------
+    dict
+        The row (``to_row`` fields, ``path`` samples) plus ``wall_seconds`` [s] (compute time,
+        not part of the deterministic record).  An exception raised while setting up or
+        running the trial becomes an error row; KeyboardInterrupt is not caught.
+    """
+    t0 = time.perf_counter()
+    try:
+        scenario = worker_scenario(spec.scenario_path, spec.scenario_text)
+        plume = worker_plume(spec.plume_opener, spec.plume_path)
+        fn = resolve(spec.trial_function)
+        row = fn(scenario, plume, spec.algorithm, params=dict(spec.params) or None, seed=spec.seed,
+                 trial_index=spec.trial_index, record_path=spec.record_path)
+        row = dict(row.to_row() if hasattr(row, "to_row") else row)
+        row.setdefault("error", "")
+        row.setdefault("path", [])
+        for name in ROW_FIELDS:
+            row.setdefault(name, None)
+    except Exception as exc:  # noqa: BLE001 - any trial fault becomes a row, the rest go on
+        row = error_row(spec, one_line(exc))
+    row["wall_seconds"] = time.perf_counter() - t0
+    row["worker_pid"] = os.getpid()
+    return row
+
+
+# -- the real stages -------------------------------------------------------------------
+
+
+def open_player(plume_path: str) -> Any:
+    """Default plume opener: stage 3's Player (read-only, no locking)."""
+    from plumebench.stage3_player.player import Player
+
+    return Player(plume_path)
+
+
+def stage3_trial(scenario, plume, algorithm, params=None, seed=0, trial_index=0, record_path=True):
+    """Default trial function: stage 3's ``run_trial`` (task E)."""
+    from plumebench.stage3_player.runner import run_trial
+
+    return run_trial(scenario, plume, algorithm, params=params, seed=seed, trial_index=trial_index,
+                     log_dir=None, record_path=record_path)

@@ -1,0 +1,140 @@
+"""A scenario's ``[environment]`` -> voxel grid and occupancy labels.
+
+Entry points for the rest of stage 1 (wind generation and import):
+
+- :func:`build_environment` ``(scenario) -> (Grid, occupancy uint8)``;
+- :func:`environment_inputs` ``(scenario) -> [Path]``: the files it reads, for provenance.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from plumebench.errors import ConfigError
+from plumebench.stage1_wind.env_config import EnvironmentConfig
+from plumebench.stage1_wind.grid import Grid
+from plumebench.stage1_wind.scene import scene_grid, scene_layout, voxelize_scene
+from plumebench.stage1_wind.stl import load_stl, open_edge_count
+from plumebench.stage1_wind.voxelize import grid_for_box, triangles_bounds, voxelize
+
+
+def environment_inputs(scenario) -> list[Path]:
+    """Absolute paths of the STL files a scenario's environment reads (empty for scenes).
+
+    Order: obstacle, outlet, inlet models, as listed in the scenario.
+    """
+    env: EnvironmentConfig = scenario.environment
+    return [scenario.resolve(p) for p in (*env.obstacle_models, *env.outlet_models, *env.inlet_models)]
+
+
+def build_environment(scenario) -> tuple[Grid, np.ndarray]:
+    """Voxelize a scenario's environment.
+
+    STL scenarios: the grid spans the bounding box of all models (obstacles, outlets, inlets)
+    at ``cell_size``; procedural scenes: it spans the room's outer box (walls included).
+    Labelling rules: :mod:`plumebench.stage1_wind.voxelize` and
+    :mod:`plumebench.stage1_wind.scene`.
+
+    Parameters
+    ----------
+    scenario : plumebench.scenario.Scenario
+        A loaded scenario (``scenario.environment`` and ``scenario.resolve`` are used).
+
+    Returns
+    -------
+    grid : Grid
+        Origin [m], cell size [m], shape.
+    occupancy : uint8 array, grid.shape
+        FREE 0, OBSTACLE 1, OUTLET 2, INLET 3.
+
+    Raises
+    ------
+    PlumebenchError
+        One line naming the scenario file (or STL file) and the problem.
+    """
+    env: EnvironmentConfig = scenario.environment
+    where = str(scenario.path)
+    if env.scene is not None:
+        layout = scene_layout(env.scene, where)
+        grid = scene_grid(layout, env.cell_size, env.max_cells, f"{where}: environment")
+        occupancy = voxelize_scene(layout, grid, env.voxelization, env.free_point, f"{where}: environment")
+        return grid, occupancy
+    meshes = {}
+    for key in ("obstacle_models", "outlet_models", "inlet_models"):
+        meshes[key] = []
+        for rel in getattr(env, key):
+            tris = load_stl(scenario.resolve(rel))
+            if env.voxelization == "solid":
+                # the inside test needs a closed surface; refuse rather than fill columns wrongly
+                n_open = open_edge_count(tris)
+                if n_open:
+                    raise ConfigError(
+                        f"{scenario.resolve(rel)}: mesh is not watertight ({n_open} open edges); "
+                        f"voxelization = 'solid' needs closed meshes, use 'surface' "
+                        f"({where}: environment.{key})")
+            meshes[key].append(tris)
+    obstacles, outlets, inlets = meshes["obstacle_models"], meshes["outlet_models"], meshes["inlet_models"]
+    lo, hi = triangles_bounds([*obstacles, *outlets, *inlets])
+    grid = grid_for_box(lo, hi, env.cell_size, env.max_cells, f"{where}: environment")
+    occupancy = voxelize(grid, obstacles, outlets, inlets, env.voxelization, env.free_point,
+                         f"{where}: environment")
+    return grid, occupancy
+
+
+def voxelization_timings(scenarios, modes=("solid", "surface"), repeats: int = 3) -> list[dict]:
+    """Wall-clock times of :func:`build_environment` for benchmarks (not for tests).
+
+    For each scenario and mode: the first call (includes loading numba's compiled kernels,
+    or compiling them on a fresh install) and the best of ``repeats`` further calls.  For a
+    procedural scene it also times the STL route: the scene's CSG solid voxelized as triangle
+    mesh (what an STL scenario of the same room costs).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        E.g. ``load_scenario("exp3_central_obstacle")`` (10 x 6 room) and
+        ``load_scenario("exp1_weak_unstable")`` (10 x 10 area).
+    modes : sequence of str
+        Voxelization modes to time.
+    repeats : int
+        Timed calls after the first one.
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``route`` ("scene" or "mesh"), ``mode``, ``shape``, ``cells``,
+        ``first_s``, ``best_s`` [s].
+    """
+    import dataclasses
+    import time
+
+    from plumebench.stage1_wind.scene import scene_triangles
+    from plumebench.stage1_wind.voxelize import voxelize
+
+    def timed(fn):
+        t0 = time.perf_counter()
+        result = fn()
+        return time.perf_counter() - t0, result
+
+    rows = []
+    for sc in scenarios:
+        for mode in modes:
+            variant = sc.replace(environment=dataclasses.replace(sc.environment, voxelization=mode))
+            first, (grid, _) = timed(lambda: build_environment(variant))
+            best = min(timed(lambda: build_environment(variant))[0] for _ in range(max(1, repeats)))
+            rows.append(dict(name=sc.name, route="scene" if sc.environment.scene else "stl",
+                             mode=mode, shape=grid.shape, cells=grid.n_cells, first_s=first, best_s=best))
+            if sc.environment.scene is not None:
+                layout = scene_layout(sc.environment.scene, str(sc.path))
+                tris = scene_triangles(layout)
+                free = sc.environment.free_point
+
+                def mesh_route():
+                    return voxelize(grid, [tris], mode=mode, free_point=free)
+                first, _ = timed(mesh_route)
+                best = min(timed(mesh_route)[0] for _ in range(max(1, repeats)))
+                rows.append(dict(name=sc.name, route="mesh", mode=mode, shape=grid.shape,
+                                 cells=grid.n_cells, first_s=first, best_s=best))
+    return rows

@@ -1,0 +1,461 @@
+"""Numba kernels of the filament model: the per-step update and concentration splatting.
+
+Chosen by measurement (``benchmarks/bench_dispersion.py`` prints both): the numba update
+is several times faster than the vectorized numpy version in
+:mod:`plumebench.stage2_dispersion.numpy_step`, which stays as the readable reference the
+tests compare against.  All kernels are serial (``cache=True``) so results are bit-identical
+from run to run and machine load does not change them.
+
+Conventions: positions [m] float64 ``(cap, 3)``; the wind frames are the wind file's
+float32 ``(nx, ny, nz, 3)`` arrays [m/s] at cell centres (zero in obstacle cells); the
+occupancy labels are those of :mod:`plumebench.stage1_wind.grid`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from plumebench.stage1_wind.grid import Grid
+
+FREE, OBSTACLE, OUTLET, INLET = 0, 1, 2, 3
+MOVED, REMOVED = 0, 1
+_MAX_CROSSINGS = 256  # cell faces one move may cross (|d| is ~1 cell at a sane CFL)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _ifloor(v):
+    # int() truncates toward zero and is much cheaper than math.floor; the shift makes it a
+    # floor for every v > -1024 (cell coordinates here are never below -1).
+    return int(v + 1024.0) - 1024
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _clampi(i, n):
+    return 0 if i < 0 else (n - 1 if i > n - 1 else i)
+
+
+def pad_frame(frame: np.ndarray) -> np.ndarray:
+    """A wind frame (nx, ny, nz, 3) with one extra cell on every side repeating the edge
+    values, float32 contiguous: the layout :func:`wind_at` indexes (no clamping needed)."""
+    return np.ascontiguousarray(np.pad(np.asarray(frame, dtype=np.float32),
+                                       ((1, 1), (1, 1), (1, 1), (0, 0)), mode="edge"))
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def wind_at(px, py, pz, vel0, vel1, w, origin, inv_h, trilinear):
+    """Air velocity [m/s] at one point, blended between two frames with weight ``w``.
+
+    ``vel0``/``vel1`` are padded frames (:func:`pad_frame`).  Trilinear: between the 8
+    surrounding cell centres (the padding repeats the edge cells, so the field is constant
+    over the outer half cell; obstacle cells hold zero wind, so the wind tapers to half
+    its value at a wall face).  Nearest (GADEN): the wind of the cell containing the point.
+    """
+    gx = (px - origin[0]) * inv_h
+    gy = (py - origin[1]) * inv_h
+    gz = (pz - origin[2]) * inv_h
+    if not trilinear:
+        i = _ifloor(gx) + 1
+        j = _ifloor(gy) + 1
+        k = _ifloor(gz) + 1
+        if w > 0.0:
+            return ((1.0 - w) * vel0[i, j, k, 0] + w * vel1[i, j, k, 0],
+                    (1.0 - w) * vel0[i, j, k, 1] + w * vel1[i, j, k, 1],
+                    (1.0 - w) * vel0[i, j, k, 2] + w * vel1[i, j, k, 2])
+        return np.float64(vel0[i, j, k, 0]), np.float64(vel0[i, j, k, 1]), np.float64(vel0[i, j, k, 2])
+    gx -= 0.5
+    gy -= 0.5
+    gz -= 0.5
+    i0 = _ifloor(gx)
+    j0 = _ifloor(gy)
+    k0 = _ifloor(gz)
+    fx = gx - i0
+    fy = gy - j0
+    fz = gz - k0
+    i0 += 1  # padded indices
+    j0 += 1
+    k0 += 1
+    ex = 1.0 - fx
+    ey = 1.0 - fy
+    ez = 1.0 - fz
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    for c in range(8):
+        a = c & 1
+        b = (c >> 1) & 1
+        e = c >> 2
+        wt = (fx if a else ex) * (fy if b else ey) * (fz if e else ez)
+        i = i0 + a
+        j = j0 + b
+        k = k0 + e
+        if w > 0.0:
+            ux += wt * ((1.0 - w) * vel0[i, j, k, 0] + w * vel1[i, j, k, 0])
+            uy += wt * ((1.0 - w) * vel0[i, j, k, 1] + w * vel1[i, j, k, 1])
+            uz += wt * ((1.0 - w) * vel0[i, j, k, 2] + w * vel1[i, j, k, 2])
+        else:
+            ux += wt * vel0[i, j, k, 0]
+            uy += wt * vel0[i, j, k, 1]
+            uz += wt * vel0[i, j, k, 2]
+    return ux, uy, uz
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _face_fraction(p, d, c, o, h):
+    """Fraction of the displacement ``d`` after which coordinate ``p`` (in cell ``c``) hits
+    the cell's face ahead (2.0 when not moving along this axis)."""
+    if d > 0.0:
+        s = (o + (c + 1) * h - p) / d
+    elif d < 0.0:
+        s = (o + c * h - p) / d
+    else:
+        return 2.0
+    return s if s > 0.0 else 0.0
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def move_filament(pos, i, dx, dy, dz, occ, blocked, clear, origin, h, inv_h, boundary_removes):
+    """Move filament ``i`` by (dx, dy, dz) [m], resolving collisions.
+
+    The segment is followed face by face through the grid.  Crossing into an obstacle cell
+    (or, with ``boundary_removes`` false, out of the grid) stops the motion along that
+    axis at the face and the rest of the displacement continues in the plane of the face
+    (sliding along the wall, as GADEN v3).  Crossing into an outlet cell (or out of the
+    grid when ``boundary_removes``) removes the filament.  Inlet cells are free.  The
+    centre therefore never ends in a solid cell; the final position is clamped into the
+    tracked cell against rounding.  ``blocked`` (uint8, 1 = obstacle or outlet) and
+    ``clear`` (:func:`clear_mask`) serve the fast paths of moves that cannot touch a blocked
+    cell.  Returns MOVED or REMOVED.
+    """
+    nx, ny, nz = occ.shape[0], occ.shape[1], occ.shape[2]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+    ci = _clampi(_ifloor((px - ox) * inv_h), nx)
+    cj = _clampi(_ifloor((py - oy) * inv_h), ny)
+    ck = _clampi(_ifloor((pz - oz) * inv_h), nz)
+    # Fastest path: the cell and its 26 neighbours are all free (``clear``) and the move is
+    # at most one cell along each axis, so it cannot leave that block.
+    if clear[ci, cj, ck] and abs(dx) <= h and abs(dy) <= h and abs(dz) <= h:
+        pos[i, 0] = px + dx
+        pos[i, 1] = py + dy
+        pos[i, 2] = pz + dz
+        return MOVED
+    # Fast path: the move ends at most one cell away along each axis and no cell of the
+    # (at most 2 x 2 x 2) block spanned by the start and end cells is blocked (obstacle or
+    # outlet), so the segment cannot touch one.  ``blocked`` is 1 for those labels.
+    qx, qy, qz = px + dx, py + dy, pz + dz
+    ti = _ifloor((qx - ox) * inv_h)
+    tj = _ifloor((qy - oy) * inv_h)
+    tk = _ifloor((qz - oz) * inv_h)
+    if (abs(ti - ci) <= 1 and abs(tj - cj) <= 1 and abs(tk - ck) <= 1 and 0 <= ti < nx
+            and 0 <= tj < ny and 0 <= tk < nz):
+        bad = (blocked[ci, cj, ck] | blocked[ti, cj, ck] | blocked[ci, tj, ck] | blocked[ti, tj, ck]
+               | blocked[ci, cj, tk] | blocked[ti, cj, tk] | blocked[ci, tj, tk] | blocked[ti, tj, tk])
+        if bad == 0:
+            pos[i, 0] = qx
+            pos[i, 1] = qy
+            pos[i, 2] = qz
+            return MOVED
+    return _move_slow(pos, i, px, py, pz, dx, dy, dz, ci, cj, ck, occ, origin, h, boundary_removes)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _move_slow(pos, i, px, py, pz, dx, dy, dz, ci, cj, ck, occ, origin, h, boundary_removes):
+    """The general case of :func:`move_filament`: follow the segment face by face."""
+    nx, ny, nz = occ.shape[0], occ.shape[1], occ.shape[2]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for _ in range(_MAX_CROSSINGS):
+        sx = _face_fraction(px, dx, ci, ox, h)
+        sy = _face_fraction(py, dy, cj, oy, h)
+        sz = _face_fraction(pz, dz, ck, oz, h)
+        if sx >= 1.0 and sy >= 1.0 and sz >= 1.0:  # the rest stays inside this cell
+            px += dx
+            py += dy
+            pz += dz
+            break
+        ni, nj, nk = ci, cj, ck
+        if sx <= sy and sx <= sz:
+            axis = 0
+            s = sx
+            ni += 1 if dx > 0.0 else -1
+        elif sy <= sz:
+            axis = 1
+            s = sy
+            nj += 1 if dy > 0.0 else -1
+        else:
+            axis = 2
+            s = sz
+            nk += 1 if dz > 0.0 else -1
+        outside = ni < 0 or nj < 0 or nk < 0 or ni >= nx or nj >= ny or nk >= nz
+        if outside:
+            if boundary_removes:
+                return REMOVED
+            label = OBSTACLE
+        else:
+            label = occ[ni, nj, nk]
+        if label == OUTLET:
+            return REMOVED
+        px += s * dx
+        py += s * dy
+        pz += s * dz
+        r = 1.0 - s
+        dx *= r
+        dy *= r
+        dz *= r
+        if label == OBSTACLE:  # slide: drop the blocked component, keep the rest
+            if axis == 0:
+                dx = 0.0
+            elif axis == 1:
+                dy = 0.0
+            else:
+                dz = 0.0
+        else:
+            ci, cj, ck = ni, nj, nk
+    # Clamp into the tracked cell so floor(p) gives it despite rounding on faces.
+    eps = 1e-7 * h
+    pos[i, 0] = min(max(px, ox + ci * h + eps), ox + (ci + 1) * h - eps)
+    pos[i, 1] = min(max(py, oy + cj * h + eps), oy + (cj + 1) * h - eps)
+    pos[i, 2] = min(max(pz, oz + ck * h + eps), oz + (ck + 1) * h - eps)
+    return MOVED
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _step_core(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear, walk_std,
+               rng, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
+    alive = 0
+    inv_h = 1.0 / h
+    for i in range(n):
+        ux, uy, uz = wind_at(pos[i, 0], pos[i, 1], pos[i, 2], vel0, vel1, w, origin, inv_h, trilinear)
+        s = src[i]
+        if buoy_coef[s] != 0.0:
+            sig2 = sigma0[s] * sigma0[s] + gamma * (t - birth[i])
+            conc = c0[s] * (sigma0[s] * sigma0[s] * sigma0[s]) / (sig2 * math.sqrt(sig2))
+            uz += buoy_coef[s] * conc
+        dx = ux * dt
+        dy = uy * dt
+        dz = uz * dt
+        if walk_std > 0.0:
+            if use_rng:
+                dx += walk_std * rng.standard_normal()
+                dy += walk_std * rng.standard_normal()
+                dz += walk_std * rng.standard_normal()
+            else:
+                dx += walk_std * noise[i, 0]
+                dy += walk_std * noise[i, 1]
+                dz += walk_std * noise[i, 2]
+        status = move_filament(pos, i, dx, dy, dz, occ, blocked, clear, origin, h, inv_h, boundary_removes)
+        if status == REMOVED:
+            removed[s] += 1
+            continue
+        if alive != i:  # compact in place, keeping release order
+            pos[alive, 0] = pos[i, 0]
+            pos[alive, 1] = pos[i, 1]
+            pos[alive, 2] = pos[i, 2]
+            birth[alive] = birth[i]
+            src[alive] = src[i]
+        alive += 1
+    return alive
+
+
+def blocked_mask(occ: np.ndarray) -> np.ndarray:
+    """uint8 grid: 1 where a filament may not go (obstacle, outlet), 0 elsewhere."""
+    return np.ascontiguousarray(((occ == OBSTACLE) | (occ == OUTLET)).astype(np.uint8))
+
+
+def clear_mask(occ: np.ndarray) -> np.ndarray:
+    """uint8 grid: 1 where the cell and all 26 neighbours are inside the grid and not blocked."""
+    blocked = np.pad(blocked_mask(occ), 1, constant_values=1)
+    nx, ny, nz = occ.shape
+    any_blocked = np.zeros(occ.shape, dtype=bool)
+    for a in range(3):
+        for b in range(3):
+            for c in range(3):
+                any_blocked |= blocked[a:a + nx, b:b + ny, c:c + nz].astype(bool)
+    return np.ascontiguousarray((~any_blocked).astype(np.uint8))
+
+
+def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origin, h, trilinear, walk_std,
+                   rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed, noise=None, clear=None):
+    """Advance the first ``n`` filaments by one step of ``dt`` [s] from time ``t`` [s].
+
+    Per filament: displacement = (wind + buoyancy) dt + walk_std * N(0, 1) per axis
+    (walk_std = sqrt(2 K dt) [m]), then :func:`move_filament`.  Removed filaments are
+    dropped and counted per source in ``removed`` (int64, in place); the live ones are
+    compacted to the front in release order.  Random numbers come from ``rng`` (a
+    ``numpy.random.Generator``) unless ``noise`` (n, 3) standard normals is given.
+
+    Returns
+    -------
+    int
+        The number of live filaments.
+    """
+    use_rng = noise is None
+    if noise is None:
+        noise = np.zeros((0, 3))
+    if clear is None:
+        clear = clear_mask(occ)
+    return _step_core(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear, walk_std,
+                      rng, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pack_output(pos, birth, src, n, t, sigma0, gamma, origin, h, drop_bits, out, bits):
+    unit = np.uint32(1) << np.uint32(drop_bits) if drop_bits > 0 else np.uint32(1)
+    mask = ~(unit - np.uint32(1))
+    half = unit >> np.uint32(1)
+    for i in range(n):
+        s = src[i]
+        for a in range(3):
+            v = pos[i, a]
+            cell = math.floor((v - origin[a]) / h)
+            out[i, a] = np.float32(v)
+            b = bits[i, a]
+            if drop_bits > 0:  # round to nearest, ties to even
+                b = (b + half - np.uint32(1) + ((b >> np.uint32(drop_bits)) & np.uint32(1))) & mask
+                bits[i, a] = b
+            if math.floor((np.float64(out[i, a]) - origin[a]) / h) != cell:
+                # Rounding crossed a cell face: take the neighbouring representable value
+                # on the filament's side (the cell is far wider than the quantum).
+                best = np.float64(np.inf)
+                for cand in (b - unit, b + unit, b - np.uint32(2) * unit, b + np.uint32(2) * unit):
+                    bits[i, a] = cand
+                    q = np.float64(out[i, a])
+                    if math.floor((q - origin[a]) / h) == cell and abs(q - v) < best:
+                        best = abs(q - v)
+                        b = cand
+                bits[i, a] = b
+        sig = math.sqrt(sigma0[s] * sigma0[s] + gamma * (t - birth[i]))
+        out[i, 3] = np.float32(sig)
+        if drop_bits > 0:
+            b = bits[i, 3]
+            bits[i, 3] = (b + half - np.uint32(1) + ((b >> np.uint32(drop_bits)) & np.uint32(1))) & mask
+        out[i, 4] = np.float32(s)
+
+
+def pack_output(pos, birth, src, n, t, sigma0, gamma, origin, h, mantissa_bits=23):
+    """Filaments as the file stores them: float32 (n, 5) = x, y, z [m], sigma [m], source.
+
+    ``mantissa_bits`` < 23 rounds x, y, z and sigma to that many mantissa bits (relative
+    precision 2^-(bits+1)); rounding never moves a centre into another cell.
+    """
+    out = np.empty((n, 5), dtype=np.float32)
+    if n:
+        _pack_output(pos, birth, src, n, t, sigma0, gamma, np.asarray(origin, dtype=np.float64),
+                     float(h), 23 - int(mantissa_bits), out, out.view(np.uint32))
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _splat(fil, c0, sigma0, source_gas, origin, h, cutoff, out, zslice, height):
+    n_gas, nx, ny = out.shape[0], out.shape[1], out.shape[2]
+    nz = out.shape[3]
+    for f in range(fil.shape[0]):
+        s = int(fil[f, 4])
+        g = source_gas[s]
+        sig = np.float64(fil[f, 3])
+        x = np.float64(fil[f, 0])
+        y = np.float64(fil[f, 1])
+        z = np.float64(fil[f, 2])
+        rc = cutoff * sig
+        rc2 = rc * rc
+        peak = c0[s] * (sigma0[s] / sig) ** 3
+        inv = -0.5 / (sig * sig)
+        i_lo = max(0, int(math.ceil((x - rc - origin[0]) / h - 0.5)))
+        i_hi = min(nx - 1, int(math.floor((x + rc - origin[0]) / h - 0.5)))
+        j_lo = max(0, int(math.ceil((y - rc - origin[1]) / h - 0.5)))
+        j_hi = min(ny - 1, int(math.floor((y + rc - origin[1]) / h - 0.5)))
+        if zslice:
+            dz = height - z
+            if dz * dz > rc2:
+                continue
+            k_lo = 0
+            k_hi = 0
+        else:
+            k_lo = max(0, int(math.ceil((z - rc - origin[2]) / h - 0.5)))
+            k_hi = min(nz - 1, int(math.floor((z + rc - origin[2]) / h - 0.5)))
+        for i in range(i_lo, i_hi + 1):
+            dx = origin[0] + (i + 0.5) * h - x
+            for j in range(j_lo, j_hi + 1):
+                dy = origin[1] + (j + 0.5) * h - y
+                r2xy = dx * dx + dy * dy
+                if r2xy > rc2:
+                    continue
+                for k in range(k_lo, k_hi + 1):
+                    if not zslice:
+                        dz = origin[2] + (k + 0.5) * h - z
+                    r2 = r2xy + dz * dz
+                    if r2 <= rc2:
+                        out[g, i, j, k] += peak * math.exp(r2 * inv)
+
+
+def _prepare(filaments, c0, sigma0, source_gas):
+    fil = np.ascontiguousarray(filaments, dtype=np.float32).reshape(-1, 5)
+    c0 = np.ascontiguousarray(np.atleast_1d(c0), dtype=np.float64)
+    sigma0 = np.ascontiguousarray(np.atleast_1d(sigma0), dtype=np.float64)
+    if source_gas is None:
+        gas = np.zeros(len(c0), dtype=np.int64)
+        n_gas = 1
+    else:
+        gas = np.ascontiguousarray(source_gas, dtype=np.int64)
+        n_gas = int(gas.max()) + 1 if len(gas) else 1
+    if fil.shape[0] and int(fil[:, 4].max()) >= len(c0):
+        raise ValueError(f"filament source index {int(fil[:, 4].max())} >= {len(c0)} sources")
+    return fil, c0, sigma0, gas, n_gas
+
+
+def concentration_on_grid(filaments, c0, sigma0, grid: Grid, cutoff_sigmas: float = 3.0,
+                          source_gas=None, occupancy=None) -> np.ndarray:
+    """Concentration [ppm] of a filament snapshot at the grid's cell centres.
+
+    C = sum_i c0[s_i] (sigma0[s_i] / sigma_i)^3 exp(-r^2 / (2 sigma_i^2)), over the
+    filaments with r <= ``cutoff_sigmas`` * sigma_i (no line-of-sight test).
+
+    Parameters
+    ----------
+    filaments : (m, 5) float32
+        x, y, z [m], sigma [m], source index (as ``PlumeFile.snapshot``).
+    c0 : (n_sources,) float
+        Centre concentration of a new filament per source [ppm].
+    sigma0 : (n_sources,) float
+        Initial width per source [m].
+    grid : Grid
+    cutoff_sigmas : float
+        Cutoff radius in units of sigma (GADEN: 3 in gaden_core, 5 in the ROS player).
+    source_gas : (n_sources,) int or None
+        Gas index of each source; given, the result has a leading gas axis.
+    occupancy : (nx, ny, nz) uint8 or None
+        If given, obstacle cells are set to 0.
+
+    Returns
+    -------
+    (nx, ny, nz) float32, or (n_gas, nx, ny, nz) when ``source_gas`` is given.
+    """
+    fil, c0, sigma0, gas, n_gas = _prepare(filaments, c0, sigma0, source_gas)
+    out = np.zeros((n_gas,) + tuple(grid.shape), dtype=np.float64)
+    _splat(fil, c0, sigma0, gas, np.asarray(grid.origin, dtype=np.float64), float(grid.cell_size),
+           float(cutoff_sigmas), out, False, 0.0)
+    if occupancy is not None:
+        out[:, occupancy == OBSTACLE] = 0.0
+    out = out.astype(np.float32)
+    return out if source_gas is not None else out[0]
+
+
+def concentration_on_slice(filaments, c0, sigma0, grid: Grid, height: float, cutoff_sigmas: float = 3.0,
+                           source_gas=None, occupancy=None) -> np.ndarray:
+    """Like :func:`concentration_on_grid` on the horizontal plane z = ``height`` [m], at the
+    cell centres' x, y.  Returns (nx, ny) float32, or (n_gas, nx, ny) with ``source_gas``.
+    ``occupancy`` zeroes the columns whose cell at ``height`` is an obstacle."""
+    fil, c0, sigma0, gas, n_gas = _prepare(filaments, c0, sigma0, source_gas)
+    nx, ny, nz = grid.shape
+    out = np.zeros((n_gas, nx, ny, 1), dtype=np.float64)
+    _splat(fil, c0, sigma0, gas, np.asarray(grid.origin, dtype=np.float64), float(grid.cell_size),
+           float(cutoff_sigmas), out, True, float(height))
+    out = out[..., 0]
+    if occupancy is not None:
+        k = int(math.floor((height - grid.origin[2]) / grid.cell_size))
+        if 0 <= k < nz:
+            out[:, occupancy[:, :, k] == OBSTACLE] = 0.0
+    out = out.astype(np.float32)
+    return out if source_gas is not None else out[0]

@@ -1,0 +1,65 @@
+"""The study glue over the real stages 1-3 on a tiny scenario (skips while a stage is missing),
+and the job-array route (rows gathered from `plumebench run` style files)."""
+
+import importlib
+import json
+from pathlib import Path
+
+import pytest
+
+import study_fakes
+from plumebench.study.experiment import run_experiment
+
+TINY = Path(__file__).with_name("tiny_room.toml")
+
+
+def _stages_present() -> bool:
+    for module in ("plumebench.stage1_wind.build", "plumebench.stage2_dispersion.run",
+                   "plumebench.stage3_player.runner", "plumebench.stage3_player.player"):
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            return False
+    return True
+
+
+@pytest.mark.skipif(not _stages_present(), reason="a stage module is missing")
+def test_real_stages_tiny_room_process_pool_equals_serial(tmp_path):
+    from plumebench.algorithms.interface import available
+
+    if "reference" not in available():
+        pytest.skip("the reference algorithm is not registered")
+    kw = dict(trials=2, algorithms="reference", cache_root=tmp_path / "cache", figures=True, progress=False)
+    serial = run_experiment(str(TINY), tmp_path / "serial", backend="serial", **kw)
+    assert serial.prepared.built_wind and serial.prepared.built_plume
+    pool = run_experiment(str(TINY), tmp_path / "pool", backend="process", workers=2, **kw)
+    assert not pool.prepared.built_wind and not pool.prepared.built_plume    # cache hit
+    assert (tmp_path / "serial" / "trials.csv").read_text() == (tmp_path / "pool" / "trials.csv").read_text()
+    assert all(not r["error"] for r in serial.rows), [r["error"] for r in serial.rows]
+    assert [r["seed"] for r in serial.rows] == [0, 1]
+    assert all(r["path"] for r in serial.rows)
+    assert sorted(p.name for p in serial.figures) == ["paths.png", "plume.png", "time_boxplot.png"]
+
+
+def test_job_array_rows_are_summarised_without_running_trials(tmp_path):
+    """Rows written elsewhere (one file per job-array task) and gathered into trials.jsonl:
+    `experiment` only writes the tables; a trial function that raises is never called."""
+    study_fakes.reset()
+    from plumebench.scenario import load_scenario
+
+    scenario = load_scenario("exp3_central_obstacle")
+    folder = tmp_path / "exp3"
+    folder.mkdir()
+    with open(folder / "trials.jsonl", "w") as fh:
+        for algo in ("surge-cast", "spiral"):
+            for i in range(3):
+                row = study_fakes.fake_trial(scenario, {"path": "x"}, algo, seed=i, trial_index=i)
+                fh.write(json.dumps(row) + "\n")
+    study_fakes.TRIAL_CALLS.clear()
+    res = run_experiment("exp3_central_obstacle", folder, trials=3, algorithms="surge-cast,spiral",
+                         backend="serial", cache_root=tmp_path / "cache", trial_function=study_fakes.failing_trial,
+                         plume_opener=study_fakes.fake_open, build_wind=study_fakes.fake_build_wind,
+                         run_dispersion=study_fakes.fake_run_dispersion, figures=False, progress=False)
+    assert res.ran_now == 0 and study_fakes.TRIAL_CALLS == []
+    assert len(res.rows) == 6 and not any(r["error"] for r in res.rows)
+    assert (folder / "summary.md").exists()

@@ -1,0 +1,93 @@
+"""The study report, the side-by-side with the thesis, and the figures (fake stages)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import study_fakes
+from plumebench.study.report import DISCUSSION_MARK, comparison_sentences, experiment_table
+from plumebench.study.statistics import summarize
+from plumebench.study.study import run_study
+
+
+@pytest.fixture(autouse=True)
+def _reset():
+    study_fakes.reset()
+    yield
+    study_fakes.reset()
+
+
+def _rows(algo, times, n):
+    rows = [{"algorithm": algo, "trial_index": i, "success": True, "time": t, "distance": t / 10,
+             "optimal_path_length": 8.0, "error": ""} for i, t in enumerate(times)]
+    rows += [{"algorithm": algo, "trial_index": len(times) + i, "success": False, "time": 600.0,
+              "distance": 50.0, "error": ""} for i in range(n - len(times))]
+    return rows
+
+
+def test_comparison_sentences_state_differences_from_the_numbers():
+    # Thesis exp 1: Surge-Cast 82.6 s < Surge-Spiral 128.5 s < Spiral 264.8 s, all 5/5.
+    rows = (_rows("surge-cast", [300.0] * 10, 10) + _rows("surge-spiral", [60.0] * 10, 10)
+            + _rows("spiral", [200.0] * 2, 10))
+    summaries = summarize(rows, ["surge-cast", "spiral", "surge-spiral"])
+    text = comparison_sentences("exp1_weak_unstable", summaries)
+    assert text[0] == "Ordering differs: thesis Surge-Cast > Surge-Spiral > Spiral; here Surge-Spiral > Surge-Cast > Spiral."
+    # Wilson 2/10 = [0.057, 0.510], thesis 5/5 = [0.566, 1]: apart.
+    assert ("Spiral: thesis success 5/5 (Wilson [57, 100] %) lies outside this study's 95 % interval "
+            "[6, 51] % (2/10); the two intervals do not overlap.") in text
+    assert any(s.startswith("Surge-Cast: thesis mean time 82.6 s is below") for s in text)
+    same = summarize(_rows("surge-cast", [80.0, 85.0], 2) + _rows("surge-spiral", [120.0, 130.0], 2)
+                     + _rows("spiral", [250.0, 270.0], 2), ["surge-cast", "spiral", "surge-spiral"])
+    assert comparison_sentences("exp1_weak_unstable", same)[0].startswith("Ordering (success rate, then mean time) agrees")
+    # fewer than 5 successes: no statement about the mean time
+    few = summarize(_rows("surge-cast", [300.0] * 4, 4), ["surge-cast"])
+    assert not any("thesis mean time" in s for s in comparison_sentences("exp1_weak_unstable", few))
+    table = experiment_table(summaries)
+    assert "| Spiral | 2/10 |" in table and "| Surge-Cast | 10/10 |" in table
+
+
+def test_study_writes_report_timing_and_figures(tmp_path):
+    results, timing = run_study(
+        tmp_path / "study", trials=3, workers=1, experiments=["exp1_weak_unstable", "exp3_central_obstacle"],
+        backend="serial", cache_root=tmp_path / "cache", trial_function=study_fakes.fake_trial,
+        plume_opener=study_fakes.fake_open, build_wind=study_fakes.fake_build_wind,
+        run_dispersion=study_fakes.fake_run_dispersion, progress=False)
+    report = (tmp_path / "study" / "report.md").read_text()
+    assert "## Experiment 1: weak, unstable airflow in an empty room" in report
+    assert "### Side by side with thesis table 1" in report and "### Side by side with thesis table 3" in report
+    assert "| Surge-Cast | 5/5 |" in report          # thesis column of the side-by-side
+    assert DISCUSSION_MARK in report
+    assert "on 1 worker(s)" in report
+    saved = json.loads((tmp_path / "study" / "timing.json").read_text())
+    assert saved["workers"] == 1 and saved["total_wall_seconds"] > 0
+    assert set(saved["experiments"]) == {"exp1_weak_unstable", "exp3_central_obstacle"}
+    for res in results:
+        names = sorted(p.name for p in res.figures)
+        assert names == ["paths.png", "plume.png", "time_boxplot.png"]
+        for p in res.figures:
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+            assert f"({p.relative_to(tmp_path / 'study').as_posix()})" in report
+
+
+def test_filament_concentration_slice_matches_the_formula(tmp_path):
+    from plumebench.study.cache import prepare
+    from plumebench.study.figures import MapSlice, concentration_slice
+    from plumebench.scenario import load_scenario
+    from plumebench.stage2_dispersion.plumefile import PlumeFile
+
+    prepared = prepare(load_scenario("exp3_central_obstacle"), tmp_path / "cache",
+                       build_wind=study_fakes.fake_build_wind, run_dispersion=study_fakes.fake_run_dispersion,
+                       progress=False)
+    world = MapSlice(prepared.plume_path, 0.5)
+    field = concentration_slice(prepared.plume_path, world, 0.5, 2.0, use_player=False)
+    with PlumeFile.open(prepared.plume_path) as pf:
+        fil = np.asarray(pf.snapshot(int(np.argmin(np.abs(pf.times - 2.0)))), dtype=float)
+    # one cell by hand: C = sum c0 (sigma0/sigma)^3 exp(-r^2 / (2 sigma^2)), c0 10 ppm, sigma0 0.1 m
+    i, j = 4, 6
+    p = np.array([(i + 0.5) * 0.5, (j + 0.5) * 0.5, 0.5])
+    r2 = ((fil[:, :3] - p) ** 2).sum(axis=1)
+    expected = (10.0 * (0.1 / fil[:, 3]) ** 3 * np.exp(-r2 / (2 * fil[:, 3] ** 2))).sum()
+    assert field.shape == (20, 12)
+    assert field[i, j] == pytest.approx(expected, rel=1e-9)
+    assert expected > 0.3

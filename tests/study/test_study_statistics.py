@@ -1,0 +1,97 @@
+"""Summary statistics on hand-made trial rows."""
+
+import math
+
+import pytest
+
+from plumebench.study.statistics import (bootstrap_mean_interval, summarize, summarize_algorithm,
+                                         wilson_interval)
+
+
+def test_wilson_interval_matches_hand_computation():
+    # k = 3, n = 5, z = 1.9599640: p = 0.6, z^2 = 3.8414588, z^2/n = 0.7682918,
+    # denominator 1.7682918, centre (0.6 + 0.3841459) / 1.7682918 = 0.5565518,
+    # half 1.9599640 / 1.7682918 * sqrt(0.24/5 + 3.8414588/100) = 1.108394 * 0.2939636 = 0.325828.
+    low, high = wilson_interval(3, 5)
+    assert low == pytest.approx(0.5565518 - 0.325828, abs=3e-6)
+    assert high == pytest.approx(0.5565518 + 0.325828, abs=3e-6)
+    # k = 5 of 5: p(1-p) = 0, so half = 1.108394 * sqrt(3.8414588/100) = 0.217241 and
+    # centre = (1 + 0.3841459) / 1.7682918 = 0.782759 = 1 - half: [1 - 2 * 0.217241, 1].
+    low, high = wilson_interval(5, 5)
+    assert high == pytest.approx(1.0)
+    assert low == pytest.approx(1 - 2 * 0.217241, abs=2e-6)
+    # k = 0 of 5 mirrors it.
+    low, high = wilson_interval(0, 5)
+    assert low == pytest.approx(0.0, abs=1e-12)
+    assert high == pytest.approx(2 * 0.217241, abs=2e-6)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError):
+        wilson_interval(6, 5)
+
+
+def _row(algo, idx, success, time, distance, optimal=8.0, error="", declared=False, est_err=None):
+    return {"algorithm": algo, "trial_index": idx, "seed": idx, "success": success, "time": time,
+            "distance": distance, "optimal_path_length": optimal, "declared": declared,
+            "estimate_error": est_err, "gas_at_start": True, "error": error, "stop_reason": "x"}
+
+
+HAND_ROWS = [
+    _row("a", 0, True, 100.0, 10.0),
+    _row("a", 1, True, 120.0, 12.0),
+    _row("a", 2, True, 140.0, 16.0),
+    _row("a", 3, False, 600.0, 30.0),          # a failure: counted in the rate only
+    _row("a", 4, False, None, None, error="ValueError: boom"),  # an error: left out
+    _row("pf", 0, True, 50.0, 5.0, declared=True, est_err=0.2),
+    _row("pf", 1, False, 600.0, 40.0, declared=True, est_err=1.0),
+    _row("pf", 2, False, 600.0, 40.0, declared=False),
+]
+
+
+def test_mean_sd_median_over_successes_only():
+    s = summarize_algorithm(HAND_ROWS, "a")
+    assert (s.n_trials, s.n_errors, s.successes) == (4, 1, 3)
+    assert s.success_rate == pytest.approx(0.75)
+    # times 100, 120, 140: mean 120, sample sd sqrt((400 + 0 + 400) / 2) = 20
+    assert s.time_mean == pytest.approx(120.0)
+    assert s.time_sd == pytest.approx(20.0)
+    assert s.time_median == pytest.approx(120.0)
+    # distances 10, 12, 16: mean 38/3, sd sqrt(((10-12.667)^2 + (12-12.667)^2 + (16-12.667)^2)/2)
+    mean = 38 / 3
+    sd = math.sqrt(((10 - mean) ** 2 + (12 - mean) ** 2 + (16 - mean) ** 2) / 2)
+    assert s.distance_mean == pytest.approx(mean)
+    assert s.distance_sd == pytest.approx(sd)
+    assert s.efficiency_mean == pytest.approx((0.8 + 8 / 12 + 0.5) / 3)
+    assert (s.success_ci_low, s.success_ci_high) == pytest.approx(wilson_interval(3, 4))
+    assert s.time_ci_low <= 120.0 <= s.time_ci_high
+    assert s.n_declared == 0
+
+
+def test_declaration_error_over_declared_trials():
+    s = summarize_algorithm(HAND_ROWS, "pf", success_radius=0.5)
+    assert s.n_declared == 2
+    assert s.declaration_error_mean == pytest.approx(0.6)
+    assert s.declaration_error_median == pytest.approx(0.6)
+    assert s.declared_within_radius == 1
+    assert s.successes == 1 and s.time_sd == 0.0
+
+
+def test_summarize_keeps_order_and_handles_no_success():
+    rows = HAND_ROWS + [_row("never", 0, False, 600.0, 3.0)]
+    out = summarize(rows, ["never", "a"])
+    assert [s.algorithm for s in out] == ["never", "a"]
+    assert out[0].successes == 0 and math.isnan(out[0].time_mean)
+    assert math.isnan(out[0].time_ci_low)
+
+
+def test_bootstrap_is_deterministic_for_its_seed():
+    values = [31.0, 45.5, 52.0, 80.25, 120.0, 64.0]
+    a = bootstrap_mean_interval(values, seed=7)
+    b = bootstrap_mean_interval(values, seed=7)
+    c = bootstrap_mean_interval(values, seed=8)
+    assert a == b
+    assert a != c
+    mean = sum(values) / len(values)
+    assert a[0] < mean < a[1]
+    assert min(values) <= a[0] and a[1] <= max(values)
+    assert bootstrap_mean_interval([5.0], seed=1) == (5.0, 5.0)
+    assert all(math.isnan(v) for v in bootstrap_mean_interval([], seed=1))
