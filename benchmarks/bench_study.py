@@ -5,6 +5,7 @@ Usage::
     python benchmarks/bench_study.py                 # run `plumebench study` into a fresh folder
     python benchmarks/bench_study.py --read DIR      # only read DIR/timing.json of a finished run
     python benchmarks/bench_study.py --trials 5      # a smaller study (the figure is then not the target's)
+    python benchmarks/bench_study.py --demo          # `plumebench demo` from an empty cache (target <= 3 min)
 
 A fresh run uses an empty cache folder (so stages 1 and 2 are timed too) unless ``--cache``
 names one.  Prints the total wall time, the precompute and trial parts per experiment, the
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 TARGET_SECONDS = 600.0
+DEMO_TARGET_SECONDS = 180.0
 FULL_TRIALS = 50
 
 
@@ -35,11 +37,16 @@ def print_timing(timing: dict, source: str) -> None:
     total = timing["total_wall_seconds"]
     experiments = timing.get("experiments", {}).values()
     per_algo = sorted({t["trials_per_algorithm"] for t in experiments})
-    full = per_algo and min(per_algo) >= FULL_TRIALS
-    verdict = ("met" if total <= TARGET_SECONDS else "NOT met") if full else \
-        f"not applicable: {per_algo} trials per algorithm, the target is for {FULL_TRIALS}"
+    ran = timing.get("trials_run_now", 1) > 0
+    full = bool(per_algo) and min(per_algo) >= FULL_TRIALS and ran
+    if full:
+        verdict = "met" if total <= TARGET_SECONDS else "NOT met"
+    elif not ran:
+        verdict = "not applicable: no trial ran in this invocation"
+    else:
+        verdict = f"not applicable: {per_algo} trials per algorithm, the target is for {FULL_TRIALS}"
     print(f"  total wall time {total:.1f} s = {total / 60:.2f} min (target <= {TARGET_SECONDS / 60:.0f} min: {verdict})")
-    if not full and experiments:
+    if ran and not full and experiments:
         # Rough: precompute and outputs as measured, trials scaled linearly to 50 per algorithm.
         est = sum(t["precompute_seconds"] + t["outputs_seconds"]
                   + t["trials_seconds"] * FULL_TRIALS / max(t["trials_per_algorithm"], 1) for t in experiments)
@@ -55,7 +62,20 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, help="cache folder (default: empty, inside the study folder)")
     ap.add_argument("--trials", type=int, default=None, help="trials per algorithm (default 50)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--demo", action="store_true", help="time the demo instead of the study")
     args = ap.parse_args(argv)
+    if args.demo:
+        from plumebench.study.study import run_demo
+
+        out = args.out or Path(tempfile.mkdtemp(prefix="bench-demo-"))
+        t0 = time.perf_counter()
+        res = run_demo(out, workers=min(args.workers, 2), cache_root=args.cache or out / "cache", progress=False)
+        total = time.perf_counter() - t0
+        print(f"demo: {res.trials} trials x {len(res.algorithms)} algorithms, {res.timing['workers']} workers, "
+              f"precompute {res.timing['precompute_seconds']:.1f} s, trials {res.timing['trials_seconds']:.1f} s, "
+              f"total {total:.1f} s (target <= {DEMO_TARGET_SECONDS:.0f} s: "
+              f"{'met' if total <= DEMO_TARGET_SECONDS else 'NOT met'})")
+        return 0
     if args.read:
         timing = json.loads((args.read / "timing.json").read_text())
         print_timing(timing, str(args.read / "timing.json"))

@@ -25,10 +25,17 @@ def disperse(wind_file, scenario, output, seed, duration, resume, force, compres
     [[sources]] and [dispersion] tables are used.  Ctrl-C keeps a checkpoint that
     --resume continues from, giving the same data as an uninterrupted run.
     """
+    import warnings
+
     from plumebench.stage2_dispersion.run import run_dispersion
 
-    path = run_dispersion(wind_file, scenario, output, seed=seed, duration=duration, resume=resume,
-                          force=force, progress=not quiet, compression=compression)
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        click.echo(f"warning: {message}", err=True)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = one_line  # e.g. the CFL warning, as one line on stderr
+        path = run_dispersion(wind_file, scenario, output, seed=seed, duration=duration, resume=resume,
+                              force=force, progress=not quiet, compression=compression)
     click.echo(f"wrote {path}", err=True)
 
 

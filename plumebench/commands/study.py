@@ -112,18 +112,27 @@ def study_command(out_dir, trials, workers, backend, scheduler, cache_root, no_f
 @click.command("demo")
 @click.option("-o", "--output", "out_dir", type=click.Path(), default="plumebench-demo",
               show_default=True, help="demo folder")
-@click.option("--trials", "-n", type=int, default=3, show_default=True, help="trials per algorithm")
+@click.option("--trials", "-n", type=int, default=None, help="trials per algorithm [default: 5, as the thesis]")
+@click.option("--duration", type=float, default=None, help="override the dispersion duration [s]")
 @_options
-def demo_command(out_dir, trials, workers, backend, scheduler, cache_root, no_figures, quiet):
-    """Experiment 3 (central obstacle) with a few trials per algorithm: the quick look."""
-    from plumebench.study.study import DEMO_DURATION, run_demo
+def demo_command(out_dir, trials, duration, workers, backend, scheduler, cache_root, no_figures, quiet):
+    """Experiment 3 (central obstacle) with a few trials per algorithm: the quick look.
+
+    Prints the table, the side-by-side with the thesis' table 3 and where the figures are."""
+    from plumebench.study.report import comparison_sentences, comparison_table
+    from plumebench.study.study import DEMO_DURATION, DEMO_TRIALS, run_demo
 
     workers = _workers(workers)
     t0 = time.perf_counter()
-    result = run_demo(out_dir, trials=trials, workers=workers, duration=DEMO_DURATION, backend=backend,
+    result = run_demo(out_dir, trials=DEMO_TRIALS if trials is None else trials, workers=workers,
+                      duration=DEMO_DURATION if duration is None else duration, backend=backend,
                       scheduler=scheduler, cache_root=cache_root, figures=not no_figures,
                       progress=not quiet, log=_say)
     _print_table(result)
+    click.echo("\nside by side with thesis table 3 (5 runs per algorithm):")
+    click.echo(comparison_table(result.name, result.summaries))
+    for sentence in comparison_sentences(result.name, result.summaries):
+        click.echo(f"- {sentence}")
     for fig in result.figures:
         click.echo(f"figure: {fig}")
     click.echo(f"wall time {time.perf_counter() - t0:.1f} s on {workers} worker(s); "

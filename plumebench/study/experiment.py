@@ -33,6 +33,9 @@ from plumebench.study.trials import (DEFAULT_PLUME_OPENER, DEFAULT_TRIAL_FUNCTIO
                                      reference_name, trial_seed)
 
 
+FIGURE_NAMES = ("paths.png", "plume.png", "time_boxplot.png")
+
+
 @dataclass
 class ExperimentResult:
     """What :func:`run_experiment` produced."""
@@ -211,7 +214,8 @@ def run_experiment(name: str, out_dir: str | os.PathLike, trials: int | None = N
     records.write_text(folder / "trials.csv", records.rows_to_csv(rows))
     records.write_text(folder / "summary.csv", summary_csv(summaries))
     records.write_text(folder / "summary.md", summary_markdown(scenario.name, summaries, notes))
-    figure_paths: list[Path] = []
+    # Without drawing, keep linking the figures a previous run drew (the report lists them).
+    figure_paths: list[Path] = [p for p in (folder / "figures" / n for n in FIGURE_NAMES) if p.exists()]
     if figures:
         from plumebench.study import figures as figmod
 

@@ -124,9 +124,21 @@ def ordering(name: str, summaries: Sequence[AlgorithmSummary]) -> tuple[list[str
     return [s.algorithm for s in thesis], [s.algorithm for s in ours]
 
 
+def thesis_time_interval(row) -> tuple[float, float] | None:
+    """95 % t-interval of a thesis mean time from its mean, sd and number of successes [s]."""
+    if row.time_mean is None or row.time_sd is None or row.successes < 2:
+        return None
+    from scipy.stats import t as student_t
+
+    half = float(student_t.ppf(0.975, row.successes - 1)) * row.time_sd / math.sqrt(row.successes)
+    return (row.time_mean - half, row.time_mean + half)
+
+
 def comparison_sentences(name: str, summaries: Sequence[AlgorithmSummary]) -> list[str]:
-    """Factual sentences: orderings, success rates outside our interval, thesis mean times
-    outside our bootstrap interval.  Generated from the numbers only; no explanations."""
+    """Factual sentences generated from the numbers only (no explanations): whether the
+    ordering agrees, and each difference that exceeds both sides' uncertainty — success rates
+    whose Wilson intervals do not overlap; mean times whose intervals (thesis: t-interval from
+    its runs; here: bootstrap, from :data:`MIN_SUCCESSES_FOR_TIME` successes on) do not overlap."""
     ref = THESIS_TABLES.get(name, {})
     out: list[str] = []
     thesis_order, our_order = ordering(name, summaries)
@@ -136,25 +148,28 @@ def comparison_sentences(name: str, summaries: Sequence[AlgorithmSummary]) -> li
         if thesis_order == our_order:
             out.append(f"Ordering (success rate, then mean time) agrees with the thesis: {o_text}.")
         else:
-            out.append(f"Ordering differs: thesis {t_text}; here {o_text}.")
+            out.append(f"Ordering (success rate, then mean time) differs: thesis {t_text}; here {o_text}.")
+    differences = 0
     for s in summaries:
         t = ref.get(s.algorithm)
         if t is None or not s.n_trials:
             continue
-        if _ok(s.success_ci_low) and not (s.success_ci_low <= t.success_rate <= s.success_ci_high):
-            t_lo, t_hi = wilson_interval(t.successes, t.runs)
-            apart = t_hi < s.success_ci_low or t_lo > s.success_ci_high
-            out.append(f"{title(s.algorithm)}: thesis success {t.successes}/{t.runs} (Wilson "
-                       f"{_ci(t_lo, t_hi, 0, 100, ' %')}) lies outside this study's 95 % interval "
-                       f"{_ci(s.success_ci_low, s.success_ci_high, 0, 100, ' %')} ({s.successes}/{s.n_trials})"
-                       + ("; the two intervals do not overlap." if apart else "."))
-        # A bootstrap interval from a handful of successes says little: compare from 5 on.
-        if t.time_mean is not None and _ok(s.time_ci_low) and s.successes >= MIN_SUCCESSES_FOR_TIME:
-            if not (s.time_ci_low <= t.time_mean <= s.time_ci_high):
-                side = "below" if t.time_mean < s.time_ci_low else "above"
-                out.append(f"{title(s.algorithm)}: thesis mean time {t.time_mean:.1f} s is {side} this "
-                           f"study's 95 % interval {_ci(s.time_ci_low, s.time_ci_high, 1, 1, ' s')} of the "
-                           f"mean time ({s.successes} successes).")
+        t_lo, t_hi = wilson_interval(t.successes, t.runs)
+        if _ok(s.success_ci_low) and (t_hi < s.success_ci_low or t_lo > s.success_ci_high):
+            differences += 1
+            out.append(f"{title(s.algorithm)}: success rate differs: thesis {t.successes}/{t.runs} (Wilson "
+                       f"{_ci(t_lo, t_hi, 0, 100, ' %')}) vs here {s.successes}/{s.n_trials} "
+                       f"({_ci(s.success_ci_low, s.success_ci_high, 0, 100, ' %')}); the intervals do not overlap.")
+        ti = thesis_time_interval(t)
+        if ti is not None and _ok(s.time_ci_low) and s.successes >= MIN_SUCCESSES_FOR_TIME:
+            if ti[1] < s.time_ci_low or ti[0] > s.time_ci_high:
+                differences += 1
+                word = "longer" if s.time_mean > t.time_mean else "shorter"
+                out.append(f"{title(s.algorithm)}: mean time {word} here: {s.time_mean:.1f} s (bootstrap "
+                           f"{_ci(s.time_ci_low, s.time_ci_high, 1, 1, ' s')}, {s.successes} successes) vs thesis "
+                           f"{t.time_mean:.1f} s (t-interval {_ci(ti[0], ti[1], 1, 1, ' s')}, {t.successes} runs).")
+    if thesis_order and not differences:
+        out.append("No success rate or mean time differs beyond both sides' 95 % intervals.")
     return out
 
 

@@ -2,7 +2,7 @@
 
 ``run_study`` runs every experiment into ``DIR/<experiment>/`` and writes ``DIR/report.md``
 and ``DIR/timing.json``.  ``run_demo`` is the README's main-job command: experiment 3 with a
-few trials per algorithm on a shorter dispersion, sized to finish within ~3 minutes on 2 cores.
+few trials per algorithm, sized to finish within 3 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -17,11 +17,21 @@ from plumebench.study.experiment import ExperimentResult, run_experiment
 from plumebench.study.report import study_report
 from plumebench.study.thesis import EXPERIMENTS
 
-#: Demo settings: trials per algorithm and dispersion duration [s] after warm-up (trials
-#: loop the plume's stationary window, so a shorter plume only repeats sooner).
+#: Demo settings: trials per algorithm (the thesis' 5 runs per cell) and the dispersion
+#: duration override [s] (None: the scenario's, so the demo and ``experiment`` share the
+#: cached plume; a shorter plume would only repeat sooner, since trials loop its window).
 DEMO_EXPERIMENT = "exp3_central_obstacle"
-DEMO_TRIALS = 3
-DEMO_DURATION = 120.0
+DEMO_TRIALS = 5
+DEMO_DURATION: float | None = None
+
+
+def _read_json(path: Path) -> dict:
+    import json
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def _relative(path: Path, base: Path) -> str:
@@ -73,6 +83,13 @@ def run_study(out_dir: str | os.PathLike, trials: int | None = None, workers: in
         "trials_run_now": sum(r.ran_now for r in results),
         "note": "wall time of this invocation; cached stages and resumed trials are not re-timed",
     }
+    previous = _read_json(out / "timing.json")
+    did_nothing = timing["trials_run_now"] == 0 and not any(
+        r.prepared.built_wind or r.prepared.built_plume for r in results)
+    if did_nothing and previous.get("trials_run_now", 0) > 0:
+        # Only the outputs were rewritten: keep the timing of the run that made the results.
+        say(f"no trial or stage ran; {out / 'timing.json'} keeps the timing of the run that produced the trials")
+        timing = previous
     entries = [{"name": r.name, "summaries": r.summaries, "notes": r.notes, "trials": r.trials,
                 "figures": [_relative(p, out) for p in r.figures]} for r in results]
     records.write_text(out / "report.md", study_report(entries, timing))

@@ -233,3 +233,12 @@ def test_concentration_volume_matches_kernel(s2, tmp_path, wind):
                                          occupancy=pf.occupancy)
         np.testing.assert_array_equal(conc[7], expected)
         assert np.all(conc[7][:, pf.occupancy == OBSTACLE] == 0) and conc[7].max() > 0
+
+
+def test_cfl_warning_is_one_line_on_stderr(s2, tmp_path, capsys):
+    grid, occ = s2.open_box((40, 20, 10))
+    fast = s2.write_wind(tmp_path / "fast.h5", grid, occ, s2.uniform_velocity(grid.shape, (3.0, 0.0, 0.0)))
+    toml = s2.scenario_toml(tmp_path / "sc.toml", SOURCES[:1], dict(DISP, duration=1.0))
+    assert _cli(["disperse", str(fast), str(toml), "-o", str(tmp_path / "p.h5"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: " in err and "exceeds the cell size 0.1 m (CFL > 1)" in err

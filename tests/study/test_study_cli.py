@@ -54,3 +54,12 @@ def test_commands_are_registered():
 
     for name in ("experiment", "study", "demo"):
         assert name in cli.commands
+
+
+def test_output_folder_without_write_permission(capsys, tmp_path, monkeypatch):
+    # As root every folder is writable, so simulate the permission check failing.
+    import plumebench.study.records as records
+
+    monkeypatch.setattr(records.os, "access", lambda path, mode: False)
+    code, err = _exit(["experiment", "exp3_central_obstacle", "-o", str(tmp_path / "ro")], capsys)
+    assert code == 2 and err.strip() == f"error: {tmp_path / 'ro'}: output folder is not writable"

@@ -28,23 +28,30 @@ def _rows(algo, times, n):
 
 def test_comparison_sentences_state_differences_from_the_numbers():
     # Thesis exp 1: Surge-Cast 82.6 s < Surge-Spiral 128.5 s < Spiral 264.8 s, all 5/5.
-    rows = (_rows("surge-cast", [300.0] * 10, 10) + _rows("surge-spiral", [60.0] * 10, 10)
+    rows = (_rows("surge-cast", [290.0, 300.0, 310.0] * 4, 12) + _rows("surge-spiral", [60.0] * 10, 10)
             + _rows("spiral", [200.0] * 2, 10))
     summaries = summarize(rows, ["surge-cast", "spiral", "surge-spiral"])
     text = comparison_sentences("exp1_weak_unstable", summaries)
-    assert text[0] == "Ordering differs: thesis Surge-Cast > Surge-Spiral > Spiral; here Surge-Spiral > Surge-Cast > Spiral."
+    assert text[0] == ("Ordering (success rate, then mean time) differs: thesis Surge-Cast > Surge-Spiral > Spiral; "
+                       "here Surge-Spiral > Surge-Cast > Spiral.")
     # Wilson 2/10 = [0.057, 0.510], thesis 5/5 = [0.566, 1]: apart.
-    assert ("Spiral: thesis success 5/5 (Wilson [57, 100] %) lies outside this study's 95 % interval "
-            "[6, 51] % (2/10); the two intervals do not overlap.") in text
-    assert any(s.startswith("Surge-Cast: thesis mean time 82.6 s is below") for s in text)
+    assert ("Spiral: success rate differs: thesis 5/5 (Wilson [57, 100] %) vs here 2/10 ([6, 51] %); "
+            "the intervals do not overlap.") in text
+    # thesis Surge-Cast t-interval: 82.6 +- t(0.975, 4) 11.59 / sqrt(5) = 82.6 +- 2.776 * 5.183 = [68.2, 97.0]
+    sc = [s for s in text if s.startswith("Surge-Cast: mean time longer here: 300.0 s")]
+    assert len(sc) == 1 and "t-interval [68.2, 97.0] s, 5 runs" in sc[0]
+    # Surge-Spiral 60 s vs thesis 128.5 +- 2.776 * 85.23 / sqrt(5) = [22.7, 234.4]: overlaps, no sentence
+    assert not any(s.startswith("Surge-Spiral:") for s in text)
     same = summarize(_rows("surge-cast", [80.0, 85.0], 2) + _rows("surge-spiral", [120.0, 130.0], 2)
                      + _rows("spiral", [250.0, 270.0], 2), ["surge-cast", "spiral", "surge-spiral"])
-    assert comparison_sentences("exp1_weak_unstable", same)[0].startswith("Ordering (success rate, then mean time) agrees")
-    # fewer than 5 successes: no statement about the mean time
+    out = comparison_sentences("exp1_weak_unstable", same)
+    assert out[0].startswith("Ordering (success rate, then mean time) agrees")
+    assert out[-1] == "No success rate or mean time differs beyond both sides' 95 % intervals."
+    # fewer than 5 successes: no statement about the mean time even when far off
     few = summarize(_rows("surge-cast", [300.0] * 4, 4), ["surge-cast"])
-    assert not any("thesis mean time" in s for s in comparison_sentences("exp1_weak_unstable", few))
+    assert not any("mean time longer" in s for s in comparison_sentences("exp1_weak_unstable", few))
     table = experiment_table(summaries)
-    assert "| Spiral | 2/10 |" in table and "| Surge-Cast | 10/10 |" in table
+    assert "| Spiral | 2/10 |" in table and "| Surge-Cast | 12/12 |" in table
 
 
 def test_study_writes_report_timing_and_figures(tmp_path):
@@ -62,6 +69,16 @@ def test_study_writes_report_timing_and_figures(tmp_path):
     saved = json.loads((tmp_path / "study" / "timing.json").read_text())
     assert saved["workers"] == 1 and saved["total_wall_seconds"] > 0
     assert set(saved["experiments"]) == {"exp1_weak_unstable", "exp3_central_obstacle"}
+    # re-running rewrites the outputs only: the timing of the run that made the trials stays,
+    # and figures drawn before stay linked even with figures=False
+    results2, timing2 = run_study(
+        tmp_path / "study", trials=3, workers=1, experiments=["exp1_weak_unstable", "exp3_central_obstacle"],
+        backend="serial", cache_root=tmp_path / "cache", trial_function=study_fakes.fake_trial,
+        plume_opener=study_fakes.fake_open, build_wind=study_fakes.fake_build_wind,
+        run_dispersion=study_fakes.fake_run_dispersion, progress=False, figures=False)
+    assert sum(r.ran_now for r in results2) == 0
+    assert timing2 == saved == json.loads((tmp_path / "study" / "timing.json").read_text())
+    assert (tmp_path / "study" / "report.md").read_text() == report
     for res in results:
         names = sorted(p.name for p in res.figures)
         assert names == ["paths.png", "plume.png", "time_boxplot.png"]
