@@ -3,8 +3,9 @@
 Chosen by measurement (``benchmarks/bench_dispersion.py`` prints both): the numba update
 is several times faster than the vectorized numpy version in
 :mod:`plumebench.stage2_dispersion.numpy_step`, which stays as the readable reference the
-tests compare against.  All kernels are serial (``cache=True``) so results are bit-identical
-from run to run and machine load does not change them.
+tests compare against.  The filament update runs in parallel over a fixed number of
+filament chunks (:data:`N_CHUNKS`), each with its own random generator, so results are
+bit-identical from run to run whatever the number of threads (``NUMBA_NUM_THREADS``).
 
 Conventions: positions [m] float64 ``(cap, 3)``; the wind frames are the wind file's
 float32 ``(nx, ny, nz, 3)`` arrays [m/s] at cell centres (zero in obstacle cells); the
@@ -161,7 +162,7 @@ def move_filament(pos, i, dx, dy, dz, occ, blocked, clear, origin, h, inv_h, bou
     return _move_slow(pos, i, px, py, pz, dx, dy, dz, ci, cj, ck, occ, origin, h, boundary_removes)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _move_slow(pos, i, px, py, pz, dx, dy, dz, ci, cj, ck, occ, origin, h, boundary_removes):
     """The general case of :func:`move_filament`: follow the segment face by face."""
     nx, ny, nz = occ.shape[0], occ.shape[1], occ.shape[2]
@@ -221,12 +222,20 @@ def _move_slow(pos, i, px, py, pz, dx, dy, dz, ci, cj, ck, occ, origin, h, bound
     return MOVED
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _step_core(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear, walk_std,
-               rng, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
-    alive = 0
+N_CHUNKS = 8  # fixed filament chunks per step: results never depend on the thread count
+
+
+# The per-range update is compiled without numba's reference counting (``_nrt=False``): it
+# allocates nothing, and with NRT the inlined helpers left atomic incref/decref pairs on the
+# array arguments inside the loop, which cost ~35 ns per filament (measured).
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear,
+                walk_std, rng, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
+    """Move filaments ``lo:hi``; survivors are compacted to ``lo:end`` (release order kept),
+    removals counted per source in ``removed`` (this range's own row).  Returns ``end``."""
+    alive = lo
     inv_h = 1.0 / h
-    for i in range(n):
+    for i in range(lo, hi):
         ux, uy, uz = wind_at(pos[i, 0], pos[i, 1], pos[i, 2], vel0, vel1, w, origin, inv_h, trilinear)
         s = src[i]
         if buoy_coef[s] != 0.0:
@@ -259,6 +268,39 @@ def _step_core(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, or
     return alive
 
 
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear, walk_std,
+                 rngs, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
+    # Chunk c always holds filaments [c n / nc, (c + 1) n / nc) and draws from rngs[c], so
+    # the result is the same whichever thread runs which chunk, and however many there are.
+    nc = len(rngs)
+    ends = np.zeros(nc, dtype=np.int64)
+    removed_chunk = np.zeros((nc, removed.shape[0]), dtype=np.int64)
+    for c in numba.prange(nc):
+        lo = c * n // nc
+        hi = (c + 1) * n // nc
+        ends[c] = _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h,
+                              trilinear, walk_std, rngs[c], noise, use_rng, buoy_coef, c0, sigma0, gamma,
+                              boundary_removes, removed_chunk[c])
+    alive = ends[0]
+    for c in range(1, nc):  # close the gaps between chunks (serial, in release order)
+        lo = c * n // nc
+        if alive != lo:
+            for i in range(lo, ends[c]):
+                pos[alive, 0] = pos[i, 0]
+                pos[alive, 1] = pos[i, 1]
+                pos[alive, 2] = pos[i, 2]
+                birth[alive] = birth[i]
+                src[alive] = src[i]
+                alive += 1
+        else:
+            alive = ends[c]
+    for c in range(nc):
+        for s in range(removed.shape[0]):
+            removed[s] += removed_chunk[c, s]
+    return alive
+
+
 def blocked_mask(occ: np.ndarray) -> np.ndarray:
     """uint8 grid: 1 where a filament may not go (obstacle, outlet), 0 elsewhere."""
     return np.ascontiguousarray(((occ == OBSTACLE) | (occ == OUTLET)).astype(np.uint8))
@@ -277,14 +319,19 @@ def clear_mask(occ: np.ndarray) -> np.ndarray:
 
 
 def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origin, h, trilinear, walk_std,
-                   rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed, noise=None, clear=None):
+                   rngs, buoy_coef, c0, sigma0, gamma, boundary_removes, removed, noise=None, clear=None):
     """Advance the first ``n`` filaments by one step of ``dt`` [s] from time ``t`` [s].
 
     Per filament: displacement = (wind + buoyancy) dt + walk_std * N(0, 1) per axis
     (walk_std = sqrt(2 K dt) [m]), then :func:`move_filament`.  Removed filaments are
     dropped and counted per source in ``removed`` (int64, in place); the live ones are
-    compacted to the front in release order.  Random numbers come from ``rng`` (a
-    ``numpy.random.Generator``) unless ``noise`` (n, 3) standard normals is given.
+    compacted to the front in release order.
+
+    The filaments are split into ``len(rngs)`` fixed chunks (chunk c: rows
+    ``[c n / nc, (c + 1) n / nc)``) updated in parallel, chunk c drawing its normals from
+    ``rngs[c]`` in row order, so the result does not depend on the number of threads.
+    ``rngs`` is a tuple of ``numpy.random.Generator`` (one Generator = one chunk), unused
+    when ``noise`` (n, 3) standard normals is given.
 
     Returns
     -------
@@ -293,19 +340,33 @@ def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origi
     """
     use_rng = noise is None
     if noise is None:
-        noise = np.zeros((0, 3))
+        noise = _NO_NOISE
     if clear is None:
         clear = clear_mask(occ)
-    return _step_core(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear, walk_std,
-                      rng, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed)
+    if isinstance(rngs, np.random.Generator):
+        rngs = (rngs,)
+    return _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear,
+                        walk_std, tuple(rngs), noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes,
+                        removed)
 
 
-@numba.njit(cache=True, error_model="numpy")
+_NO_NOISE = np.zeros((0, 3))
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _pack_output(pos, birth, src, n, t, sigma0, gamma, origin, h, drop_bits, out, bits):
+    # Rows are independent: fixed chunks give the same result on any number of threads.
+    for c in numba.prange(N_CHUNKS):
+        _pack_range(c * n // N_CHUNKS, (c + 1) * n // N_CHUNKS, pos, birth, src, t, sigma0, gamma, origin, h,
+                    drop_bits, out, bits)
+
+
+@numba.njit(cache=True, error_model="numpy", _nrt=False)
+def _pack_range(lo, hi, pos, birth, src, t, sigma0, gamma, origin, h, drop_bits, out, bits):
     unit = np.uint32(1) << np.uint32(drop_bits) if drop_bits > 0 else np.uint32(1)
     mask = ~(unit - np.uint32(1))
     half = unit >> np.uint32(1)
-    for i in range(n):
+    for i in range(lo, hi):
         s = src[i]
         for a in range(3):
             v = pos[i, a]

@@ -187,7 +187,10 @@ def run_dispersion(wind_path: str | os.PathLike, scenario: Scenario | str | os.P
         if fp != fingerprint:
             raise PlumebenchError(f"{ckpt}: made with other inputs (wind, scenario, seed, duration or "
                                   f"compression differ); rerun without --resume")
-        sim.set_state(state)
+        try:
+            sim.set_state(state)
+        except ValueError as exc:
+            raise PlumebenchError(f"{ckpt}: {exc}; rerun without --resume") from None
     else:
         for stale in (part, ckpt):
             with contextlib.suppress(FileNotFoundError):

@@ -115,7 +115,12 @@ class Simulation:
         self.blocked = kernels.blocked_mask(self.occupancy)
         self.clear = kernels.clear_mask(self.occupancy)
         self._padded: dict[int, np.ndarray] = {}
-        self.rng = np.random.default_rng(self.seed)
+        # One stream for releases, one per filament chunk of the parallel update (spawned
+        # from the run's SeedSequence, so they are independent and fixed by the seed).
+        seed_seq = np.random.SeedSequence(self.seed)
+        self.rng = np.random.Generator(np.random.PCG64(seed_seq))
+        self.chunk_rngs = tuple(np.random.Generator(np.random.PCG64(child))
+                                for child in seed_seq.spawn(kernels.N_CHUNKS))
         self._dummy_noise = np.zeros((0, 3))
         cap = 1024
         self.pos = np.zeros((cap, 3))
@@ -211,7 +216,7 @@ class Simulation:
         v1 = self._padded_frame(i1) if w > 0 else v0
         self.n_live = kernels.step_filaments(
             self.pos, self.birth, self.src, self.n_live, t, self.dt, v0, v1,
-            float(w), self.occupancy, self.blocked, self.origin, self.h, self.trilinear, self.walk_std, self.rng,
+            float(w), self.occupancy, self.blocked, self.origin, self.h, self.trilinear, self.walk_std, self.chunk_rngs,
             self.buoy_coef, self.c0, self.sigma0, float(self.config.gamma), self.boundary_removes,
             self.removed_count, clear=self.clear)
         self.step_index += 1
@@ -272,7 +277,8 @@ class Simulation:
             "pos": self.pos[:n].copy(), "birth": self.birth[:n].copy(), "src": self.src[:n].copy(),
             "accumulator": self.accumulator.copy(), "released_count": self.released_count.copy(),
             "removed_count": self.removed_count.copy(), "step_index": self.step_index,
-            "rng_state": json.dumps(self.rng.bit_generator.state),
+            "rng_state": json.dumps({"release": self.rng.bit_generator.state,
+                                     "chunks": [r.bit_generator.state for r in self.chunk_rngs]}),
         }
 
     def set_state(self, state: dict) -> None:
@@ -288,4 +294,12 @@ class Simulation:
         self.released_count[:] = state["released_count"]
         self.removed_count[:] = state["removed_count"]
         self.step_index = int(state["step_index"])
-        self.rng.bit_generator.state = json.loads(state["rng_state"])
+        rng_state = json.loads(state["rng_state"])
+        if not isinstance(rng_state, dict) or "chunks" not in rng_state:
+            raise ValueError("checkpoint from another plumebench version (no chunk generator states)")
+        if len(rng_state["chunks"]) != len(self.chunk_rngs):
+            raise ValueError(f"checkpoint has {len(rng_state['chunks'])} chunk generators, "
+                             f"this version uses {len(self.chunk_rngs)}")
+        self.rng.bit_generator.state = rng_state["release"]
+        for rng, chunk_state in zip(self.chunk_rngs, rng_state["chunks"]):
+            rng.bit_generator.state = chunk_state
