@@ -7,10 +7,13 @@ dt 0.1 s, 300 s, snapshots every 0.5 s, at 10, 100 and 1000 filaments/s, with an
 writing.  Each case runs in a fresh process with an empty numba cache (cold = first run,
 warm = second run in the same process).  Prints wall time, filament-steps per second,
 ns per filament-step, peak RSS and file size; then times the numba filament update
-against the vectorized numpy version.
+(parallel over its fixed filament chunks, on every numba thread) against the vectorized
+numpy version (one thread).
 
 Options: ``--rates 10,100,1000``, ``--compression gzip|zstd|none``, ``--duration S``,
-``--no-kernel-compare``.  GADEN's C++ core on this case: 1000/s takes 4.5-4.7 s with
+``--no-kernel-compare``, ``--threads N`` (NUMBA_NUM_THREADS of the runs; on a machine busy
+with other work, 1 thread can be much faster than a parallel step waiting for a
+descheduled thread).  GADEN's C++ core on this case: 1000/s takes 4.5-4.7 s with
 writing, 1.7-2.2 s without, 72-91 ns per filament-step, 50 MB of snapshots.
 Targets (warm): <= 2.0 s with writing, <= 1.0 s without, <= 40 ns per filament-step,
 file <= 25 MB, peak RSS <= 500 MB.
@@ -113,22 +116,22 @@ def compare_kernels(n_steps: int = 30) -> dict:
     for name in ("numba", "numpy"):
         pos, birth, src = sim.pos[: sim.n_live].copy(), sim.birth[: sim.n_live].copy(), sim.src[: sim.n_live].copy()
         work = 0
-        t0 = time.process_time()
+        t0 = time.perf_counter()  # wall time: the numba update uses every thread
         for step in range(n_steps):
             n = len(birth)
             work += n
             if name == "numba":
                 removed = np.zeros(1, dtype=np.int64)
                 n = kernels.step_filaments(pos, birth, src, n, 15.0, 0.1, pv, pv, 0.0, sim.occupancy, sim.blocked,
-                                           sim.origin, sim.h, True, sim.walk_std, rng, sim.buoy_coef, sim.c0,
-                                           sim.sigma0, 1e-3, False, removed, clear=sim.clear)
+                                           sim.origin, sim.h, True, sim.walk_std, sim.chunk_rngs, sim.buoy_coef,
+                                           sim.c0, sim.sigma0, 1e-3, False, removed, clear=sim.clear)
                 pos, birth, src = pos[:n], birth[:n], src[:n]
             else:
                 noise = rng.standard_normal((n, 3))
                 pos, birth, src, _ = step_numpy(pos, birth, src, 15.0, 0.1, v, v, 0.0, sim.occupancy, sim.origin,
                                                 sim.h, True, sim.walk_std, noise, sim.buoy_coef, sim.c0, sim.sigma0,
                                                 1e-3, False)
-        res[f"{name}_ns_per_filament_step"] = (time.process_time() - t0) / work * 1e9
+        res[f"{name}_ns_per_filament_step"] = (time.perf_counter() - t0) / work * 1e9
     return res
 
 
@@ -138,6 +141,8 @@ def main() -> None:
     ap.add_argument("--compression", default="gzip", choices=["gzip", "zstd", "none"])
     ap.add_argument("--duration", type=float, default=300.0)
     ap.add_argument("--no-kernel-compare", action="store_true")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="NUMBA_NUM_THREADS of the runs (default: numba's, one per CPU); results are identical")
     ap.add_argument("--case", nargs=2, help=argparse.SUPPRESS)  # internal: RATE WRITE in this process
     args = ap.parse_args()
     if args.case:
@@ -146,8 +151,10 @@ def main() -> None:
     if args.case is None and os.environ.get("_BENCH_KERNELS"):
         print(json.dumps(compare_kernels()))
         return
+    import numba
     print(f"reference case: 300 s at dt 0.1 s, snapshots every 0.5 s; compression {args.compression}; "
-          f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
+          f"{os.cpu_count()} CPUs, {args.threads or numba.config.NUMBA_NUM_THREADS} numba threads, "
+          f"load {os.getloadavg()[0]:.1f}")
     header = (f"{'rate/s':>7} {'write':>5} {'cold s':>7} {'warm s':>7} {'fil-steps':>11} {'Mfs/s':>7} "
               f"{'ns/fs':>6} {'RSS MB':>7} {'file MB':>8}")
     print(header)
@@ -155,6 +162,8 @@ def main() -> None:
         for write in (True, False):
             with tempfile.TemporaryDirectory() as cache:
                 env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+                if args.threads:
+                    env["NUMBA_NUM_THREADS"] = str(args.threads)
                 cmd = [sys.executable, __file__, "--case", str(rate), "1" if write else "0",
                        "--compression", args.compression, "--duration", str(args.duration)]
                 r = json.loads(subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout)
@@ -165,12 +174,15 @@ def main() -> None:
                   f"{r['peak_rss_mb']:7.0f} {r['file_mb']:8.2f}")
     if not args.no_kernel_compare:
         env = dict(os.environ, _BENCH_KERNELS="1")
+        if args.threads:
+            env["NUMBA_NUM_THREADS"] = str(args.threads)
         r = json.loads(subprocess.run([sys.executable, __file__], env=env, check=True, capture_output=True,
                                       text=True).stdout)
-        print(f"filament update only ({r['filaments']} filaments, CPU time): numba "
+        print(f"filament update only ({r['filaments']} filaments, wall time): numba "
               f"{r['numba_ns_per_filament_step']:.1f} ns/filament-step, numpy "
               f"{r['numpy_ns_per_filament_step']:.1f} ns/filament-step")
     print("ns/fs = warm wall time / filament-steps (whole run: release, update, output, writing)")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

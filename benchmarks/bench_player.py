@@ -17,17 +17,19 @@ scenario voxelized by stage 1 (a hand-built copy of the same room if that fails)
 
 Usage::
 
-    python benchmarks/bench_player.py [--filaments 8000] [--plume plume.h5] [--repeat 3]
+    python benchmarks/bench_player.py [--filaments 8000] [--plume plume.h5] [--repeat 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from plumebench.stage1_wind.grid import OBSTACLE, OUTLET, Grid
@@ -144,8 +146,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--filaments", type=int, default=8000, help="live filaments of the synthetic plume")
     ap.add_argument("--plume", type=Path, default=None, help="use this plume.h5 instead")
-    ap.add_argument("--repeat", type=int, default=3, help="repeats of the batch and trial timings")
+    ap.add_argument("--repeat", type=int, default=5, help="repeats of the batch and trial timings")
     args = ap.parse_args()
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}, {os.cpu_count()} CPUs, "
+          f"numba {numba.get_num_threads()} threads")
     tmp = tempfile.TemporaryDirectory(prefix="bench_player_")
     if args.plume is None:
         t = time.perf_counter()
@@ -176,6 +180,14 @@ def main() -> None:
             print(f"point query ({label}, linear = 2 snapshot sums): median "
                   f"{1e6 * statistics.median(per):.1f} us, mean {1e6 * statistics.fmean(per):.1f} us "
                   f"[target <= 20 us]; {100 * n_in / len(pts):.0f} % of points > 0.01 ppm")
+        # the same in-plume points on a fresh player whose snapshots are cached but whose
+        # per-voxel free boxes are not: the first query in a voxel grows its box
+        with Player(plume, time_mode="linear", loop="window") as fresh:
+            fresh.concentration(core[:1], t_q)
+            fresh._prepared(fresh.snapshot_weights(t_q)[1])
+            per = [time_per_call(lambda p=p: fresh.concentration(p, t_q), 1) for p in core[2000:4000]]
+        print(f"point query (inside the plume, first query in its voxel): median "
+              f"{1e6 * statistics.median(per):.1f} us, mean {1e6 * statistics.fmean(per):.1f} us")
         pl_hold = Player(plume, time_mode="hold", loop="window")
         pl_hold.concentration(room[:10], t_mid)
         per = [time_per_call(lambda p=p: pl_hold.concentration(p, t_mid), 1) for p in room[:2000]]
@@ -185,10 +197,17 @@ def main() -> None:
         # batch: 10^4 points spread over the free volume
         cells = free[rng.integers(0, len(free), 10_000)]
         batch = np.asarray(pl.grid.origin) + (cells + rng.uniform(0, 1, cells.shape)) * pl.grid.cell_size
+        t = time.perf_counter()
         pl.concentration(batch, t_q)
+        first = time.perf_counter() - t
         times = [time_per_call(lambda: pl.concentration(batch, t_q), 1) for _ in range(args.repeat)]
-        print(f"batch of 10^4 points (free volume, linear): best {1e3 * min(times):.1f} ms "
-              f"[target <= 20 ms]")
+        print(f"batch of 10^4 points (free volume, linear, {numba.get_num_threads()} threads): best "
+              f"{1e3 * min(times):.1f} ms, median {1e3 * statistics.median(times):.1f} ms [target <= 20 ms]; "
+              f"first call (free boxes of new voxels grown) {1e3 * first:.1f} ms")
+        numba.set_num_threads(1)
+        times = [time_per_call(lambda: pl.concentration(batch, t_q), 1) for _ in range(args.repeat)]
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        print(f"batch of 10^4 points (free volume, linear, 1 thread): best {1e3 * min(times):.1f} ms")
         times = [time_per_call(lambda: pl_hold.concentration(batch, t_mid), 1) for _ in range(args.repeat)]
         print(f"batch of 10^4 points (free volume, hold): best {1e3 * min(times):.1f} ms")
         # cold snapshot: read + prepare one snapshot not in the cache

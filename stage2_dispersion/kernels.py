@@ -230,9 +230,10 @@ N_CHUNKS = 8  # fixed filament chunks per step: results never depend on the thre
 # array arguments inside the loop, which cost ~35 ns per filament (measured).
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
 def _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear,
-                walk_std, rng, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
+                walk_std, noise, noise_row0, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
     """Move filaments ``lo:hi``; survivors are compacted to ``lo:end`` (release order kept),
-    removals counted per source in ``removed`` (this range's own row).  Returns ``end``."""
+    removals counted per source in ``removed`` (this range's own row).  Filament i's normals
+    are ``noise[i - noise_row0]``.  Returns ``end``."""
     alive = lo
     inv_h = 1.0 / h
     for i in range(lo, hi):
@@ -245,15 +246,11 @@ def _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, cle
         dx = ux * dt
         dy = uy * dt
         dz = uz * dt
-        if walk_std > 0.0:
-            if use_rng:
-                dx += walk_std * rng.standard_normal()
-                dy += walk_std * rng.standard_normal()
-                dz += walk_std * rng.standard_normal()
-            else:
-                dx += walk_std * noise[i, 0]
-                dy += walk_std * noise[i, 1]
-                dz += walk_std * noise[i, 2]
+        if walk_std > 0.0:  # filament i's three standard normals
+            r = i - noise_row0
+            dx += walk_std * noise[r, 0]
+            dy += walk_std * noise[r, 1]
+            dz += walk_std * noise[r, 2]
         status = move_filament(pos, i, dx, dy, dz, occ, blocked, clear, origin, h, inv_h, boundary_removes)
         if status == REMOVED:
             removed[s] += 1
@@ -269,19 +266,46 @@ def _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, cle
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
+def draw_normals(rngs, pool, pool_lo, pool_hi, target):
+    """Top up each chunk's pool of standard normals to ``target[c]`` values.
+
+    Chunk c's unused normals ``pool[c, pool_lo[c]:pool_hi[c]]`` move to the front and
+    ``rngs[c]`` draws the rest, so chunk c consumes its generator's stream in order however
+    the draws are batched.  Drawing a batch every few steps keeps the Generator objects out
+    of the per-step call (unboxing 8 of them cost ~40 us per step).
+    """
+    for c in numba.prange(len(rngs)):
+        rng = rngs[c]
+        k = pool_hi[c] - pool_lo[c]
+        for j in range(k):
+            pool[c, j] = pool[c, pool_lo[c] + j]
+        for j in range(k, target[c]):
+            pool[c, j] = rng.standard_normal()
+        pool_lo[c] = 0
+        pool_hi[c] = target[c]
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear, walk_std,
-                 rngs, noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
-    # Chunk c always holds filaments [c n / nc, (c + 1) n / nc) and draws from rngs[c], so
-    # the result is the same whichever thread runs which chunk, and however many there are.
-    nc = len(rngs)
+                 nc, pool, pool_lo, noise, use_pool, buoy_coef, c0, sigma0, gamma, boundary_removes, removed):
+    # Chunk c always holds filaments [c n / nc, (c + 1) n / nc) and takes its normals from
+    # its own pool (its own generator), so the result is the same whichever thread runs
+    # which chunk, and however many threads there are.
     ends = np.zeros(nc, dtype=np.int64)
     removed_chunk = np.zeros((nc, removed.shape[0]), dtype=np.int64)
     for c in numba.prange(nc):
         lo = c * n // nc
         hi = (c + 1) * n // nc
-        ends[c] = _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h,
-                              trilinear, walk_std, rngs[c], noise, use_rng, buoy_coef, c0, sigma0, gamma,
-                              boundary_removes, removed_chunk[c])
+        if use_pool and walk_std > 0.0:
+            start = pool_lo[c]
+            pool_lo[c] = start + 3 * (hi - lo)
+            ends[c] = _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h,
+                                  trilinear, walk_std, pool[c, start:start + 3 * (hi - lo)].reshape((hi - lo, 3)),
+                                  lo, buoy_coef, c0, sigma0, gamma, boundary_removes, removed_chunk[c])
+        else:
+            ends[c] = _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h,
+                                  trilinear, walk_std, noise, 0, buoy_coef, c0, sigma0, gamma, boundary_removes,
+                                  removed_chunk[c])
     alive = ends[0]
     for c in range(1, nc):  # close the gaps between chunks (serial, in release order)
         lo = c * n // nc
@@ -319,7 +343,8 @@ def clear_mask(occ: np.ndarray) -> np.ndarray:
 
 
 def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origin, h, trilinear, walk_std,
-                   rngs, buoy_coef, c0, sigma0, gamma, boundary_removes, removed, noise=None, clear=None):
+                   rngs, buoy_coef, c0, sigma0, gamma, boundary_removes, removed, noise=None, clear=None,
+                   pool=None):
     """Advance the first ``n`` filaments by one step of ``dt`` [s] from time ``t`` [s].
 
     Per filament: displacement = (wind + buoyancy) dt + walk_std * N(0, 1) per axis
@@ -327,46 +352,111 @@ def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origi
     dropped and counted per source in ``removed`` (int64, in place); the live ones are
     compacted to the front in release order.
 
-    The filaments are split into ``len(rngs)`` fixed chunks (chunk c: rows
-    ``[c n / nc, (c + 1) n / nc)``) updated in parallel, chunk c drawing its normals from
-    ``rngs[c]`` in row order, so the result does not depend on the number of threads.
-    ``rngs`` is a tuple of ``numpy.random.Generator`` (one Generator = one chunk), unused
-    when ``noise`` (n, 3) standard normals is given.
+    The filaments are split into ``nc`` fixed chunks (chunk c: rows
+    ``[c n / nc, (c + 1) n / nc)``) updated in parallel, chunk c taking its filaments'
+    normals (x, y, z per filament, in row order) from generator c, so the result does not
+    depend on the number of threads.  The normals come from, in order of precedence:
+    ``noise`` (n, 3) standard normals; ``pool`` = ``(values, lo, hi)`` from
+    :class:`NormalPool` (nc = its number of chunks; consumed in place); ``rngs``, a tuple of
+    ``numpy.random.Generator`` (one Generator = one chunk).
 
     Returns
     -------
     int
         The number of live filaments.
     """
-    use_rng = noise is None
-    if noise is None:
-        noise = _NO_NOISE
     if clear is None:
         clear = clear_mask(occ)
-    if isinstance(rngs, np.random.Generator):
-        rngs = (rngs,)
-    return _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear,
-                        walk_std, tuple(rngs), noise, use_rng, buoy_coef, c0, sigma0, gamma, boundary_removes,
-                        removed)
+    if noise is not None:
+        nc, use_pool, values, lo = (len(rngs) if isinstance(rngs, tuple) else 1), False, _NO_POOL, _NO_LO
+    else:
+        noise = _NO_NOISE
+        if pool is None:
+            if isinstance(rngs, np.random.Generator):
+                rngs = (rngs,)
+            pool = NormalPool(tuple(rngs))
+            if walk_std > 0.0:
+                pool.draw_exactly(n)
+        values, lo = pool.values, pool.lo
+        nc, use_pool = len(pool.rngs), True
+    # Hand the chunks out one at a time: a thread slowed by other work (the writer's
+    # compression threads, other processes) then takes fewer, instead of stalling the step.
+    old_chunksize = numba.set_parallel_chunksize(1)
+    try:
+        return _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear,
+                            walk_std, nc, values, lo, noise, use_pool, buoy_coef, c0, sigma0, gamma,
+                            boundary_removes, removed)
+    finally:
+        numba.set_parallel_chunksize(old_chunksize)
 
 
+class NormalPool:
+    """Per-chunk reserves of standard normals drawn in batches from the chunk generators.
+
+    ``values`` (nc, capacity) float64; chunk c's unused normals are
+    ``values[c, lo[c]:hi[c]]``.  :meth:`ensure` tops the reserves up before a step.
+    """
+
+    def __init__(self, rngs: tuple, batch_steps: int = 16):
+        self.rngs = tuple(rngs)
+        self.batch_steps = batch_steps
+        nc = len(self.rngs)
+        self.values = np.zeros((nc, 0))
+        self.lo = np.zeros(nc, dtype=np.int64)
+        self.hi = np.zeros(nc, dtype=np.int64)
+
+    def ensure(self, n: int) -> None:
+        """Make sure every chunk holds the normals of one step of ``n`` filaments."""
+        nc = len(self.rngs)
+        need = 3 * (n // nc + 1)
+        if np.min(self.hi - self.lo) >= need:
+            return
+        target = need * (self.batch_steps if nc > 1 else 1)
+        if target > self.values.shape[1]:
+            grown = np.zeros((nc, target))
+            for c in range(nc):
+                k = self.hi[c] - self.lo[c]
+                grown[c, :k] = self.values[c, self.lo[c]:self.hi[c]]
+                self.hi[c], self.lo[c] = k, 0
+            self.values = grown
+        draw_normals(self.rngs, self.values, self.lo, self.hi, np.full(nc, target, dtype=np.int64))
+
+    def draw_exactly(self, n: int) -> None:
+        """Draw just the normals of one step of ``n`` filaments (nothing left over)."""
+        nc = len(self.rngs)
+        counts = np.array([3 * ((c + 1) * n // nc - c * n // nc) for c in range(nc)], dtype=np.int64)
+        if self.values.shape[1] < counts.max(initial=0):
+            self.values = np.zeros((nc, int(counts.max())))
+        self.lo[:] = 0
+        self.hi[:] = 0
+        draw_normals(self.rngs, self.values, self.lo, self.hi, counts)
+
+    def unused(self) -> list[np.ndarray]:
+        """Each chunk's drawn but unused normals (copies; for checkpoints)."""
+        return [self.values[c, self.lo[c]:self.hi[c]].copy() for c in range(len(self.rngs))]
+
+    def restore(self, unused: list[np.ndarray]) -> None:
+        """Set the unused normals from :meth:`unused` (the generators' states are set apart)."""
+        nc = len(self.rngs)
+        size = max([len(u) for u in unused] + [0])
+        self.values = np.zeros((nc, max(size, self.values.shape[1])))
+        for c, u in enumerate(unused):
+            self.values[c, :len(u)] = u
+            self.lo[c], self.hi[c] = 0, len(u)
+
+
+_NO_POOL = np.zeros((1, 0))
+_NO_LO = np.zeros(1, dtype=np.int64)
 _NO_NOISE = np.zeros((0, 3))
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def _pack_output(pos, birth, src, n, t, sigma0, gamma, origin, h, drop_bits, out, bits):
-    # Rows are independent: fixed chunks give the same result on any number of threads.
-    for c in numba.prange(N_CHUNKS):
-        _pack_range(c * n // N_CHUNKS, (c + 1) * n // N_CHUNKS, pos, birth, src, t, sigma0, gamma, origin, h,
-                    drop_bits, out, bits)
-
-
 @numba.njit(cache=True, error_model="numpy", _nrt=False)
-def _pack_range(lo, hi, pos, birth, src, t, sigma0, gamma, origin, h, drop_bits, out, bits):
+def _pack_output(pos, birth, src, n, t, sigma0, gamma, origin, h, drop_bits, out, bits):
+    # Serial: ~7 ns per row, and a parallel region here only waited on the compressing threads.
     unit = np.uint32(1) << np.uint32(drop_bits) if drop_bits > 0 else np.uint32(1)
     mask = ~(unit - np.uint32(1))
     half = unit >> np.uint32(1)
-    for i in range(lo, hi):
+    for i in range(n):
         s = src[i]
         for a in range(3):
             v = pos[i, a]

@@ -28,6 +28,9 @@ Filament concentration (Farrell et al. 2002):
 from __future__ import annotations
 
 import json
+import zlib
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +46,12 @@ from plumebench.stage1_wind.windfile import read_grid_group, read_wind_group
 FORMAT = "plumebench.plume"
 FORMAT_VERSION = 1
 FILAMENT_COLUMNS = ("x", "y", "z", "sigma", "source")
+GZIP_LEVEL = 1  # deflate level of the gzip filter (1: 2x faster than 4, file 3 % larger)
+_COMPRESS_THREADS = 2  # chunks deflated in the background (zlib releases the GIL)
+_MAX_PENDING = 8  # full filament chunks compressing at once (bounds the memory held, ~10 MB)
+_SMALL_ROWS = 512  # snapshots whose time/offsets/released/removed are buffered before a write
+_TRACKED = ("snapshots/time", "snapshots/offsets", "snapshots/filaments", "snapshots/released",
+            "snapshots/removed", "concentration")
 
 SOURCE_DTYPE = np.dtype([
     ("name", "S64"), ("gas", "S32"), ("gas_index", "<i4"), ("shape", "S16"),
@@ -172,6 +181,11 @@ class PlumeWriter:
     ``/snapshots/filaments`` is chunked by column (``(chunk_rows, 1)``, byte shuffle before
     the compressor), which compresses far better than row chunks, and rows are buffered so
     that each chunk is compressed once (at most ``chunk_rows`` rows are held in memory).
+    With gzip, full chunks are shuffled and deflated by background threads (overlapping
+    the simulation) and stored with ``write_direct_chunk``; the dataset keeps the standard
+    shuffle + deflate filter pipeline, so every HDF5 tool reads it.  The writer keeps
+    running SHA-256 digests of every appended dataset, so :meth:`finish` stamps the content
+    checksum (:mod:`plumebench.checksum`) without reading the snapshots back.
 
     Parameters
     ----------
@@ -245,12 +259,23 @@ class PlumeWriter:
         self.n_snapshots = 0
         self.n_rows = 0
         self._init_buffer(chunk_rows, 0)
+        self._digests["snapshots/offsets"].update(np.zeros(1, dtype=np.int64))
 
     def _init_buffer(self, chunk_rows: int, n_rows: int) -> None:
         # Rows [_aligned, n_rows) live in _buf; everything before is in the file in full chunks.
         # Dataset handles are looked up once (h5py lookups cost ~0.1 ms each).
         self._ds = {name: self.fh["snapshots"][name] for name in ("time", "offsets", "filaments", "released", "removed")}
         self._conc = self.fh["concentration"] if "concentration" in self.fh else None
+        from plumebench.checksum import DatasetDigest
+        self._digests = {name: DatasetDigest() for name in _TRACKED if name in self.fh}
+        fil = self._ds["filaments"]
+        # Background deflate only for the plain gzip pipeline (shuffle, deflate) it reproduces.
+        self._direct = (fil.compression == "gzip" and fil.shuffle and not fil.fletcher32
+                        and fil.scaleoffset is None and fil.dtype.itemsize == 4)
+        self._gzip_level = int(fil.compression_opts) if self._direct else 0
+        self._pool = ThreadPoolExecutor(_COMPRESS_THREADS) if self._direct else None
+        self._pending: deque = deque()
+        self._small: list = []  # (time, offset, released, removed) not yet written
         self.chunk_rows = chunk_rows
         self._buf = np.zeros((chunk_rows, len(FILAMENT_COLUMNS)), dtype=np.float32)
         self._aligned = (n_rows // chunk_rows) * chunk_rows
@@ -285,8 +310,11 @@ class PlumeWriter:
                 ds = self.fh["concentration"]
                 ds.resize((n_snapshots,) + ds.shape[1:])
             self.n_snapshots = n_snapshots
-            self._init_buffer(int(fil.chunks[0]), rows)
             fil.resize((rows, len(FILAMENT_COLUMNS)))
+            self._init_buffer(int(fil.chunks[0]), rows)
+            from plumebench.checksum import DatasetDigest
+            for name in self._digests:  # hash states cannot be saved: re-hash the kept content
+                self._digests[name] = DatasetDigest.of_dataset(self.fh[name])
         except BaseException:
             self.fh.close()
             raise
@@ -304,11 +332,47 @@ class PlumeWriter:
             self.n_rows += take
             if self.n_rows - self._aligned == cr:  # a full chunk: compress it once
                 fil.resize((self._aligned + cr, fil.shape[1]))
-                fil[self._aligned:self._aligned + cr] = self._buf
+                if self._direct:
+                    block = self._buf.copy()
+                    self._pending.append((self._aligned, self._pool.submit(_deflate_columns, block,
+                                                                           self._gzip_level)))
+                    self._store_compressed(keep=_MAX_PENDING)
+                else:
+                    fil[self._aligned:self._aligned + cr] = self._buf
                 self._aligned += cr
+
+    def _store_compressed(self, keep: int = 0) -> None:
+        """Store the oldest compressed chunks (waiting for them) until ``keep`` are pending.
+        A count, not "whichever are done", so the file layout does not depend on timing."""
+        fil = self._ds["filaments"]
+        while len(self._pending) > keep:
+            row, future = self._pending.popleft()
+            for col, data in enumerate(future.result()):
+                fil.id.write_direct_chunk((row, col), data, filter_mask=0)
+
+    def _write_small(self) -> None:
+        """Write the buffered per-snapshot rows (time, offsets, released, removed)."""
+        if not self._small:
+            return
+        snaps = self._ds
+        k = len(self._small)
+        first = self.n_snapshots - k
+        times = np.array([r[0] for r in self._small], dtype=np.float64)
+        offs = np.array([r[1] for r in self._small], dtype=np.int64)
+        snaps["time"].resize((first + k,))
+        snaps["time"][first:] = times
+        snaps["offsets"].resize((first + k + 1,))
+        snaps["offsets"][first + 1:] = offs
+        for j, name in ((2, "released"), (3, "removed")):
+            snaps[name].resize((first + k, self.n_sources))
+            values = np.array([r[j] for r in self._small], dtype=np.float64)
+            snaps[name][first:] = values.reshape(k, self.n_sources)
+        self._small = []
 
     def flush(self) -> None:
         """Write the buffered rows and push everything to disk (before each checkpoint)."""
+        self._store_compressed()
+        self._write_small()
         fil = self._ds["filaments"]
         tail = self.n_rows - self._aligned
         fil.resize((self.n_rows, fil.shape[1]))
@@ -320,24 +384,31 @@ class PlumeWriter:
                removed: np.ndarray | None = None, concentration: np.ndarray | None = None) -> None:
         """Append one snapshot: ``filaments`` (m, 5) float32 = x, y, z, sigma, source;
         ``concentration`` (n_gas, nx, ny[, nz]) [ppm] when the file has ``/concentration``."""
-        snaps = self._ds
-        fil = np.asarray(filaments, dtype=np.float32).reshape(-1, len(FILAMENT_COLUMNS))
+        fil = np.ascontiguousarray(filaments, dtype=np.float32).reshape(-1, len(FILAMENT_COLUMNS))
         n = self.n_snapshots
-        snaps["time"].resize((n + 1,))
-        snaps["time"][n] = time
-        self._write_rows(fil)
-        snaps["offsets"].resize((n + 2,))
-        snaps["offsets"][n + 1] = self.n_rows
-        for name, value in (("released", released), ("removed", removed)):
-            snaps[name].resize((n + 1, self.n_sources))
-            snaps[name][n] = np.zeros(self.n_sources) if value is None else value
+        conc = None
         if self._conc is not None:
-            ds = self._conc
             if concentration is None:
                 raise ValueError("this plume file has /concentration: pass concentration= to append")
+            conc = np.ascontiguousarray(concentration, dtype=np.float32).reshape(self._conc.shape[1:])
+        rel, rem = (np.zeros(self.n_sources) if v is None else
+                    np.asarray(v, dtype=np.float64).reshape(self.n_sources) for v in (released, removed))
+        self._write_rows(fil)
+        row = (np.float64(time), np.int64(self.n_rows), rel, rem)
+        self._small.append(row)
+        digests = self._digests
+        digests["snapshots/filaments"].update(fil)
+        for j, name in enumerate(("snapshots/time", "snapshots/offsets", "snapshots/released",
+                                  "snapshots/removed")):
+            digests[name].update(np.asarray(row[j]).reshape(-1))
+        if conc is not None:
+            ds = self._conc
             ds.resize((n + 1,) + ds.shape[1:])
-            ds[n] = np.asarray(concentration, dtype=np.float32).reshape(ds.shape[1:])
+            ds[n] = conc
+            digests["concentration"].update(conc)
         self.n_snapshots += 1
+        if len(self._small) >= _SMALL_ROWS:
+            self._write_small()
 
     def finish(self, extra_attrs: dict[str, Any] | None = None) -> None:
         """Write the buffered rows, mark the file complete and close it."""
@@ -345,23 +416,45 @@ class PlumeWriter:
         for key, value in (extra_attrs or {}).items():
             self.fh.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
         self.fh.attrs["complete"] = 1
-        # Content checksum (verified by `plumebench validate`), stamped last.
+        # Content checksum (verified by `plumebench validate`), stamped last; the snapshot
+        # datasets' digests were kept while appending, the rest is small and read back.
         from plumebench.checksum import stamp_checksum
-        stamp_checksum(self.fh)
+        stamp_checksum(self.fh, {name: d.digest() for name, d in self._digests.items()})
         self.fh.close()
+        self._shutdown()
 
     def close(self) -> None:
         """Close without marking complete (buffered rows are written first when possible)."""
-        if self.fh.id.valid:
-            try:
-                self.flush()
-            finally:
-                self.fh.close()
+        try:
+            if self.fh.id.valid:
+                try:
+                    self.flush()
+                finally:
+                    self.fh.close()
+        finally:
+            self._shutdown()
+
+    def _shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def _deflate_columns(block: np.ndarray, level: int) -> list[bytes]:
+    """The stored bytes of one row block's column chunks: HDF5's byte shuffle (all first
+    bytes of the 4-byte values, then all second bytes, ...) followed by zlib deflate, as the
+    dataset's filter pipeline would produce.  Runs in a worker thread."""
+    out = []
+    for col in range(block.shape[1]):
+        values = np.ascontiguousarray(block[:, col])
+        shuffled = np.ascontiguousarray(values.view(np.uint8).reshape(-1, values.itemsize).T)
+        out.append(zlib.compress(shuffled, level))
+    return out
 
 
 def _compression_kwargs(compression: str) -> dict[str, Any]:
     if compression == "gzip":
-        return {"compression": "gzip", "compression_opts": 4}
+        return {"compression": "gzip", "compression_opts": GZIP_LEVEL}
     if compression == "zstd":
         try:
             import hdf5plugin

@@ -35,6 +35,8 @@ from plumebench.stage2_dispersion.plumefile import PlumeWriter, sources_array
 from plumebench.stage2_dispersion.simulation import Simulation
 
 CHECKPOINT_FORMAT = "plumebench.plume-checkpoint"
+_STATE_ARRAYS = ("pos", "birth", "src", "accumulator", "released_count", "removed_count", "normals_unused",
+                 "normals_counts")
 
 
 def partial_path(out: Path) -> Path:
@@ -62,7 +64,7 @@ def save_checkpoint(path: Path, state: dict, n_snapshots: int, fingerprint: str)
         fh.attrs["n_snapshots"] = int(n_snapshots)
         fh.attrs["step_index"] = int(state["step_index"])
         fh.attrs["rng_state"] = state["rng_state"]
-        for key in ("pos", "birth", "src", "accumulator", "released_count", "removed_count"):
+        for key in _STATE_ARRAYS:
             fh.create_dataset(key, data=state[key])
     os.replace(tmp, path)
 
@@ -73,8 +75,7 @@ def load_checkpoint(path: Path) -> tuple[dict, int, str]:
         with h5py.File(path, "r") as fh:
             if fh.attrs.get("format") != CHECKPOINT_FORMAT:
                 raise FileFormatError(f"{path}: not a plumebench checkpoint")
-            state = {key: fh[key][...] for key in
-                     ("pos", "birth", "src", "accumulator", "released_count", "removed_count")}
+            state = {key: fh[key][...] for key in _STATE_ARRAYS}
             state["step_index"] = int(fh.attrs["step_index"])
             rng = fh.attrs["rng_state"]
             state["rng_state"] = rng.decode() if isinstance(rng, bytes) else str(rng)

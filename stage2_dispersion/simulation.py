@@ -121,6 +121,7 @@ class Simulation:
         self.rng = np.random.Generator(np.random.PCG64(seed_seq))
         self.chunk_rngs = tuple(np.random.Generator(np.random.PCG64(child))
                                 for child in seed_seq.spawn(kernels.N_CHUNKS))
+        self.normals = kernels.NormalPool(self.chunk_rngs)
         self._dummy_noise = np.zeros((0, 3))
         cap = 1024
         self.pos = np.zeros((cap, 3))
@@ -214,11 +215,13 @@ class Simulation:
         self.filament_steps += self.n_live
         v0 = self._padded_frame(i0)
         v1 = self._padded_frame(i1) if w > 0 else v0
+        if self.walk_std > 0.0:
+            self.normals.ensure(self.n_live)
         self.n_live = kernels.step_filaments(
             self.pos, self.birth, self.src, self.n_live, t, self.dt, v0, v1,
-            float(w), self.occupancy, self.blocked, self.origin, self.h, self.trilinear, self.walk_std, self.chunk_rngs,
-            self.buoy_coef, self.c0, self.sigma0, float(self.config.gamma), self.boundary_removes,
-            self.removed_count, clear=self.clear)
+            float(w), self.occupancy, self.blocked, self.origin, self.h, self.trilinear, self.walk_std,
+            self.chunk_rngs, self.buoy_coef, self.c0, self.sigma0, float(self.config.gamma),
+            self.boundary_removes, self.removed_count, clear=self.clear, pool=self.normals)
         self.step_index += 1
 
     def advance_to_step(self, step_index: int) -> None:
@@ -279,6 +282,9 @@ class Simulation:
             "removed_count": self.removed_count.copy(), "step_index": self.step_index,
             "rng_state": json.dumps({"release": self.rng.bit_generator.state,
                                      "chunks": [r.bit_generator.state for r in self.chunk_rngs]}),
+            # normals drawn ahead by the chunk generators but not used yet
+            "normals_unused": np.concatenate(self.normals.unused()),
+            "normals_counts": np.array([len(u) for u in self.normals.unused()], dtype=np.int64),
         }
 
     def set_state(self, state: dict) -> None:
@@ -303,3 +309,6 @@ class Simulation:
         self.rng.bit_generator.state = rng_state["release"]
         for rng, chunk_state in zip(self.chunk_rngs, rng_state["chunks"]):
             rng.bit_generator.state = chunk_state
+        bounds = np.concatenate([[0], np.cumsum(state["normals_counts"])]).astype(np.int64)
+        self.normals.restore([np.asarray(state["normals_unused"])[bounds[c]:bounds[c + 1]]
+                              for c in range(len(self.chunk_rngs))])

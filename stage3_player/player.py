@@ -159,6 +159,9 @@ class Player:
         self._cache_total = 0
         self._cache_budget = cache_bytes
         self._all_filaments: np.ndarray | None = None
+        # Per-voxel free boxes of the line-of-sight test (made on the first exact query).
+        self._box_table: np.ndarray | None = None
+        self._use_table = False
         self.stats = {"snapshot_reads": 0, "cache_hits": 0}
         self._grid_kind = None
         if use_grid:
@@ -273,10 +276,20 @@ class Player:
         else:
             a = self._prepared(i0)
             b = self._prepared(i1) if w > 0.0 else a
-            kern = pidx.sum_points_parallel if pts.shape[0] >= PARALLEL_MIN_POINTS else pidx.sum_points_serial
-            kern(pts, 1.0 - w, a.fdata, a.fint, a.cell_start, a.cell_box, a.imeta, a.idims,
-                 w, b.fdata, b.fint, b.cell_start, b.cell_box, b.imeta, b.idims,
-                 self.line_of_sight, o.solid, o.sat, o.has_sat, o.geom, o.shape, out)
+            if self._box_table is None:
+                self._box_table, self._use_table = pidx.new_box_table(o, self.line_of_sight)
+            table, use_table = self._box_table, self._use_table
+            if pts.shape[0] >= PARALLEL_MIN_POINTS:
+                # points in a locality-preserving order; results come back in that order
+                order = pidx.batch_order(pts, o, table, use_table)
+                visited = np.zeros_like(out)
+                pidx.sum_points_parallel(pts, order, 1.0 - w, *a.args, w, *b.args, self.line_of_sight,
+                                         o.solid, o.sat, o.has_sat, o.geom, o.shape, table, use_table,
+                                         visited)
+                out[order] = visited
+            else:
+                pidx.sum_points_serial(pts, 1.0 - w, *a.args, w, *b.args, self.line_of_sight,
+                                       o.solid, o.sat, o.has_sat, o.geom, o.shape, table, use_table, out)
         if gi is not None:
             return out[:, gi].reshape(lead)
         return out.reshape(lead + (len(self.gases),))
@@ -291,7 +304,8 @@ class Player:
         self.stats["snapshot_reads"] += 1
         try:
             prep = pidx.prepare_snapshot(fil, self.sources, self.grid, self.occupancy,
-                                         self.cutoff_sigmas, self.line_of_sight, self._obst)
+                                         self.cutoff_sigmas, self.line_of_sight, self._obst,
+                                         n_gas=len(self.gases))
         except ValueError as exc:
             raise FileFormatError(f"{self.path}: snapshot {i}: {exc}") from None
         self._remember(i, prep, prep.nbytes)
@@ -369,6 +383,8 @@ class Player:
         """Close the file (the player is unusable afterwards)."""
         self._cache.clear()
         self._all_filaments = None
+        self._box_table = None
+        self._use_table = False
         self.file.close()
 
     def __enter__(self) -> "Player":
