@@ -272,7 +272,8 @@ def draw_normals(rngs, pool, pool_lo, pool_hi, target):
     Chunk c's unused normals ``pool[c, pool_lo[c]:pool_hi[c]]`` move to the front and
     ``rngs[c]`` draws the rest, so chunk c consumes its generator's stream in order however
     the draws are batched.  Drawing a batch every few steps keeps the Generator objects out
-    of the per-step call (unboxing 8 of them cost ~40 us per step).
+    of the per-step call (unboxing 8 of them cost ~40 us per step); small batches keep the
+    checkpoint state (the unused normals, copied at every snapshot) small.
     """
     for c in numba.prange(len(rngs)):
         rng = rngs[c]
@@ -380,7 +381,7 @@ def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origi
         values, lo = pool.values, pool.lo
         nc, use_pool = len(pool.rngs), True
     # Hand the chunks out one at a time: a thread slowed by other work (the writer's
-    # compression threads, other processes) then takes fewer, instead of stalling the step.
+    # compression threads, other processes) then takes fewer of them.
     old_chunksize = numba.set_parallel_chunksize(1)
     try:
         return _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, origin, h, trilinear,
@@ -397,7 +398,7 @@ class NormalPool:
     ``values[c, lo[c]:hi[c]]``.  :meth:`ensure` tops the reserves up before a step.
     """
 
-    def __init__(self, rngs: tuple, batch_steps: int = 16):
+    def __init__(self, rngs: tuple, batch_steps: int = 4):
         self.rngs = tuple(rngs)
         self.batch_steps = batch_steps
         nc = len(self.rngs)

@@ -276,6 +276,7 @@ class Simulation:
     def get_state(self) -> dict:
         """Everything needed to continue bit-identically (arrays are copies)."""
         n = self.n_live
+        unused = self.normals.unused()
         return {
             "pos": self.pos[:n].copy(), "birth": self.birth[:n].copy(), "src": self.src[:n].copy(),
             "accumulator": self.accumulator.copy(), "released_count": self.released_count.copy(),
@@ -283,8 +284,8 @@ class Simulation:
             "rng_state": json.dumps({"release": self.rng.bit_generator.state,
                                      "chunks": [r.bit_generator.state for r in self.chunk_rngs]}),
             # normals drawn ahead by the chunk generators but not used yet
-            "normals_unused": np.concatenate(self.normals.unused()),
-            "normals_counts": np.array([len(u) for u in self.normals.unused()], dtype=np.int64),
+            "normals_unused": np.concatenate(unused),
+            "normals_counts": np.array([len(u) for u in unused], dtype=np.int64),
         }
 
     def set_state(self, state: dict) -> None:
