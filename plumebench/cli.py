@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 
 import click
 
@@ -34,8 +35,15 @@ for _name in COMMAND_MODULES:
         cli.add_command(_command)
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    # Warnings meant for users (CFL, import diagnostics) print as one line, without the
+    # source line Python shows by default.
+    return f"warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: one-line errors and exit code 2 for bad input."""
+    warnings.formatwarning = _one_line_warning
     try:
         cli.main(args=argv, prog_name="plumebench", standalone_mode=False)
     except PlumebenchError as exc:

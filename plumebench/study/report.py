@@ -20,6 +20,22 @@ from plumebench.study.thesis import EXPERIMENT_TITLES, TABLE_NUMBER, THESIS_TABL
 MIN_SUCCESSES_FOR_TIME = 5
 
 DISCUSSION_MARK = "<!-- DISCUSSION: written by hand after the real run; keep this marker -->"
+DISCUSSION_END = "<!-- END DISCUSSION -->"
+
+
+def carry_discussion(new_report: str, old_report: str | None) -> str:
+    """Keep a hand-written discussion (between the two markers) of an earlier ``report.md``
+    when the tables are regenerated, so re-running ``plumebench study`` never loses it."""
+    if not old_report or DISCUSSION_MARK not in old_report or DISCUSSION_END not in old_report:
+        return new_report
+    start = old_report.index(DISCUSSION_MARK)
+    end = old_report.index(DISCUSSION_END) + len(DISCUSSION_END)
+    head, _, tail = new_report.partition(DISCUSSION_MARK)
+    if not _:
+        return new_report
+    tail_end = tail.find(DISCUSSION_END)
+    tail = tail[tail_end + len(DISCUSSION_END):] if tail_end >= 0 else tail
+    return head + old_report[start:end] + tail
 
 
 def _ok(x: float | None) -> bool:
@@ -211,5 +227,5 @@ def study_report(experiments: Sequence[dict], timing: dict) -> str:
             lines.append("")
     lines += ["## Discussion", "", DISCUSSION_MARK, "",
               "The sentences under each side-by-side table are generated from the numbers; the "
-              "reasons for any difference are for the discussion above.", ""]
+              "reasons for any difference are for the discussion above.", "", DISCUSSION_END, ""]
     return "\n".join(lines)

@@ -14,7 +14,7 @@ from typing import Callable, Sequence
 
 from plumebench.study import records
 from plumebench.study.experiment import ExperimentResult, run_experiment
-from plumebench.study.report import study_report
+from plumebench.study.report import carry_discussion, study_report
 from plumebench.study.thesis import EXPERIMENTS
 
 #: Demo settings: trials per algorithm (the thesis' 5 runs per cell) and the dispersion
@@ -92,7 +92,9 @@ def run_study(out_dir: str | os.PathLike, trials: int | None = None, workers: in
         timing = previous
     entries = [{"name": r.name, "summaries": r.summaries, "notes": r.notes, "trials": r.trials,
                 "figures": [_relative(p, out) for p in r.figures]} for r in results]
-    records.write_text(out / "report.md", study_report(entries, timing))
+    report_path = out / "report.md"
+    previous = report_path.read_text(encoding="utf-8") if report_path.is_file() else None
+    records.write_text(report_path, carry_discussion(study_report(entries, timing), previous))
     records.write_json(out / "timing.json", timing)
     return results, timing
 

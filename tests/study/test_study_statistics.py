@@ -95,3 +95,14 @@ def test_bootstrap_is_deterministic_for_its_seed():
     assert min(values) <= a[0] and a[1] <= max(values)
     assert bootstrap_mean_interval([5.0], seed=1) == (5.0, 5.0)
     assert all(math.isnan(v) for v in bootstrap_mean_interval([], seed=1))
+
+
+def test_regenerated_report_keeps_the_hand_written_discussion():
+    from plumebench.study.report import DISCUSSION_END, DISCUSSION_MARK, carry_discussion
+
+    generated = f"# report\n\n| new table |\n\n## Discussion\n\n{DISCUSSION_MARK}\n\nplaceholder\n\n{DISCUSSION_END}\n"
+    old = f"# report\n\n| old table |\n\n## Discussion\n\n{DISCUSSION_MARK}\n\nWhy the orderings differ.\n\n{DISCUSSION_END}\n"
+    merged = carry_discussion(generated, old)
+    assert "| new table |" in merged and "| old table |" not in merged
+    assert "Why the orderings differ." in merged and "placeholder" not in merged
+    assert carry_discussion(generated, None) == generated
