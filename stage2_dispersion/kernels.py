@@ -78,6 +78,12 @@ def wind_at(px, py, pz, vel0, vel1, w, origin, inv_h, trilinear):
     i0 += 1  # padded indices
     j0 += 1
     k0 += 1
+    if w == 0.0:
+        # One frame (the common case): nested linear interpolation (x, then y, then z),
+        # written out (measured a few % faster than the corner loop below, which is kept for
+        # two frames: writing that one out too added ~3 s to the first, compiling run).
+        return (_lerp3(vel0, i0, j0, k0, 0, fx, fy, fz), _lerp3(vel0, i0, j0, k0, 1, fx, fy, fz),
+                _lerp3(vel0, i0, j0, k0, 2, fx, fy, fz))
     ex = 1.0 - fx
     ey = 1.0 - fy
     ez = 1.0 - fz
@@ -92,15 +98,32 @@ def wind_at(px, py, pz, vel0, vel1, w, origin, inv_h, trilinear):
         i = i0 + a
         j = j0 + b
         k = k0 + e
-        if w > 0.0:
-            ux += wt * ((1.0 - w) * vel0[i, j, k, 0] + w * vel1[i, j, k, 0])
-            uy += wt * ((1.0 - w) * vel0[i, j, k, 1] + w * vel1[i, j, k, 1])
-            uz += wt * ((1.0 - w) * vel0[i, j, k, 2] + w * vel1[i, j, k, 2])
-        else:
-            ux += wt * vel0[i, j, k, 0]
-            uy += wt * vel0[i, j, k, 1]
-            uz += wt * vel0[i, j, k, 2]
+        ux += wt * ((1.0 - w) * vel0[i, j, k, 0] + w * vel1[i, j, k, 0])
+        uy += wt * ((1.0 - w) * vel0[i, j, k, 1] + w * vel1[i, j, k, 1])
+        uz += wt * ((1.0 - w) * vel0[i, j, k, 2] + w * vel1[i, j, k, 2])
     return ux, uy, uz
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _lerp3(v, i, j, k, c, fx, fy, fz):
+    """Trilinear interpolation of component ``c`` of frame ``v`` between the corners
+    (i..i+1, j..j+1, k..k+1) at fractions (fx, fy, fz)."""
+    # float64 before subtracting: a float32 difference would round the wind at ~1e-7.
+    v000 = np.float64(v[i, j, k, c])
+    v100 = np.float64(v[i + 1, j, k, c])
+    v010 = np.float64(v[i, j + 1, k, c])
+    v110 = np.float64(v[i + 1, j + 1, k, c])
+    v001 = np.float64(v[i, j, k + 1, c])
+    v101 = np.float64(v[i + 1, j, k + 1, c])
+    v011 = np.float64(v[i, j + 1, k + 1, c])
+    v111 = np.float64(v[i + 1, j + 1, k + 1, c])
+    a00 = v000 + fx * (v100 - v000)
+    a10 = v010 + fx * (v110 - v010)
+    a01 = v001 + fx * (v101 - v001)
+    a11 = v011 + fx * (v111 - v011)
+    b0 = a00 + fy * (a10 - a00)
+    b1 = a01 + fy * (a11 - a01)
+    return b0 + fz * (b1 - b0)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -136,9 +159,12 @@ def move_filament(pos, i, dx, dy, dz, occ, blocked, clear, origin, h, inv_h, bou
     ci = _clampi(_ifloor((px - ox) * inv_h), nx)
     cj = _clampi(_ifloor((py - oy) * inv_h), ny)
     ck = _clampi(_ifloor((pz - oz) * inv_h), nz)
-    # Fastest path: the cell and its 26 neighbours are all free (``clear``) and the move is
-    # at most one cell along each axis, so it cannot leave that block.
-    if clear[ci, cj, ck] and abs(dx) <= h and abs(dy) <= h and abs(dz) <= h:
+    # Fastest path: every cell within ``clear[c]`` (1 or 2) cells of this one along each
+    # axis is free and the move is at most that many cells along each axis, so it cannot
+    # leave that block.  (Reach 2 matters: with noise, about half the moves of a filament
+    # at ~1 cell per step go a bit further than one cell along the wind.)
+    reach = clear[ci, cj, ck]
+    if reach and abs(dx) <= reach * h and abs(dy) <= reach * h and abs(dz) <= reach * h:
         pos[i, 0] = px + dx
         pos[i, 1] = py + dy
         pos[i, 2] = pz + dz
@@ -332,15 +358,20 @@ def blocked_mask(occ: np.ndarray) -> np.ndarray:
 
 
 def clear_mask(occ: np.ndarray) -> np.ndarray:
-    """uint8 grid: 1 where the cell and all 26 neighbours are inside the grid and not blocked."""
-    blocked = np.pad(blocked_mask(occ), 1, constant_values=1)
+    """uint8 grid: the reach of :func:`move_filament`'s fastest path at each cell: 2 where
+    every cell within 2 cells along each axis (the 5 x 5 x 5 block) is inside the grid and
+    not blocked, else 1 where the 3 x 3 x 3 block is, else 0."""
     nx, ny, nz = occ.shape
-    any_blocked = np.zeros(occ.shape, dtype=bool)
-    for a in range(3):
-        for b in range(3):
-            for c in range(3):
-                any_blocked |= blocked[a:a + nx, b:b + ny, c:c + nz].astype(bool)
-    return np.ascontiguousarray((~any_blocked).astype(np.uint8))
+    reach = np.zeros(occ.shape, dtype=np.uint8)
+    for r in (1, 2):
+        blocked = np.pad(blocked_mask(occ), r, constant_values=1)
+        any_blocked = np.zeros(occ.shape, dtype=bool)
+        for a in range(2 * r + 1):
+            for b in range(2 * r + 1):
+                for c in range(2 * r + 1):
+                    any_blocked |= blocked[a:a + nx, b:b + ny, c:c + nz].astype(bool)
+        reach[~any_blocked] = r
+    return np.ascontiguousarray(reach)
 
 
 def step_filaments(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, origin, h, trilinear, walk_std,

@@ -28,6 +28,9 @@ Filament concentration (Farrell et al. 2002):
 from __future__ import annotations
 
 import json
+import os
+import sys
+import threading
 import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -48,7 +51,8 @@ FORMAT_VERSION = 1
 FILAMENT_COLUMNS = ("x", "y", "z", "sigma", "source")
 GZIP_LEVEL = 1  # deflate level of the gzip filter (1: 2x faster than 4, file 3 % larger)
 _COMPRESS_THREADS = 2  # chunks deflated in the background (zlib releases the GIL)
-_MAX_PENDING = 8  # full filament chunks compressing at once (bounds the memory held, ~10 MB)
+_COMPRESS_NICE = 19  # their niceness: they only use CPU time the simulation leaves idle
+_MAX_PENDING = 32  # full filament chunks compressing at once (bounds the memory held, ~40 MB)
 _SMALL_ROWS = 512  # snapshots whose time/offsets/released/removed are buffered before a write
 _TRACKED = ("snapshots/time", "snapshots/offsets", "snapshots/filaments", "snapshots/released",
             "snapshots/removed", "concentration")
@@ -273,7 +277,8 @@ class PlumeWriter:
         self._direct = (fil.compression == "gzip" and fil.shuffle and not fil.fletcher32
                         and fil.scaleoffset is None and fil.dtype.itemsize == 4)
         self._gzip_level = int(fil.compression_opts) if self._direct else 0
-        self._pool = ThreadPoolExecutor(_COMPRESS_THREADS) if self._direct else None
+        self._pool = (ThreadPoolExecutor(_COMPRESS_THREADS, initializer=_lower_thread_priority)
+                      if self._direct else None)
         self._pending: deque = deque()
         self._small: list = []  # (time, offset, released, removed) not yet written
         self.chunk_rows = chunk_rows
@@ -334,8 +339,8 @@ class PlumeWriter:
                 fil.resize((self._aligned + cr, fil.shape[1]))
                 if self._direct:
                     block = self._buf.copy()
-                    self._pending.append((self._aligned, self._pool.submit(_deflate_columns, block,
-                                                                           self._gzip_level)))
+                    self._pending.append((self._aligned, block, self._pool.submit(_deflate_columns, block,
+                                                                                  self._gzip_level)))
                     self._store_compressed(keep=_MAX_PENDING)
                 else:
                     fil[self._aligned:self._aligned + cr] = self._buf
@@ -343,11 +348,14 @@ class PlumeWriter:
 
     def _store_compressed(self, keep: int = 0) -> None:
         """Store the oldest compressed chunks (waiting for them) until ``keep`` are pending.
-        A count, not "whichever are done", so the file layout does not depend on timing."""
+        A count, not "whichever are done", so the file layout does not depend on timing.
+        A chunk the low-priority threads have not started is deflated here instead."""
         fil = self._ds["filaments"]
         while len(self._pending) > keep:
-            row, future = self._pending.popleft()
-            for col, data in enumerate(future.result()):
+            row, block, future = self._pending.popleft()
+            # Not started yet by the low-priority threads: deflate it here at normal priority.
+            chunks = _deflate_columns(block, self._gzip_level) if future.cancel() else future.result()
+            for col, data in enumerate(chunks):
                 fil.id.write_direct_chunk((row, col), data, filter_mask=0)
 
     def _write_small(self) -> None:
@@ -438,6 +446,21 @@ class PlumeWriter:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+
+def _lower_thread_priority() -> None:
+    """Run this compression thread at the lowest priority (Linux: per-thread nice 19).
+
+    The filament update's OpenMP threads then keep both cores and the deflating fills the
+    gaps between steps (measured on the 1000/s benchmark: 2.3-2.9 s -> 1.7-1.8 s with
+    writing); a chunk the main thread needs is deflated by the main thread itself
+    (:meth:`PlumeWriter._store_compressed`), so a busy machine cannot starve the run."""
+    if not sys.platform.startswith("linux"):  # elsewhere a thread id is no PRIO_PROCESS target
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), _COMPRESS_NICE)
+    except OSError:  # not permitted (some sandboxes): keep the default priority
+        pass
 
 
 def _deflate_columns(block: np.ndarray, level: int) -> list[bytes]:
