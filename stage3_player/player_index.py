@@ -401,52 +401,27 @@ def _visible(x, y, z, ia, ja, ka, cx, cy, cz, ib, jb, kb, solid, sat, has_sat, g
     return True
 
 
+@njit(cache=True, inline="always")
+def _dda_axis(d, i, h, origin, p):
+    """One axis of the voxel walk: step sign, parameter distance between cell faces, and the
+    parameter of the first face crossed, for a segment of extent ``d`` starting at ``p`` in
+    cell ``i`` (cell edge ``h``, grid origin ``origin``)."""
+    if d > 0:
+        return 1, h / d, ((i + 1) * h + origin - p) / d
+    if d < 0:
+        return -1, -h / d, (i * h + origin - p) / d
+    return 0, np.inf, np.inf
+
+
 @njit(cache=True)
 def _traverse(x, y, z, ia, ja, ka, cx, cy, cz, ib, jb, kb, solid, geom, shape):
     """Amanatides-Woo traversal from (x, y, z) in voxel (ia, ja, ka) to (cx, cy, cz) in voxel
     (ib, jb, kb): False when a visited voxel (both ends included) is solid."""
     h = geom[3]
-    dx = cx - x
-    dy = cy - y
-    dz = cz - z
     i, j, k = ia, ja, ka
-    inf = np.inf
-    if dx > 0:
-        si = 1
-        tdx = h / dx
-        tmx = ((i + 1) * h + geom[0] - x) / dx
-    elif dx < 0:
-        si = -1
-        tdx = -h / dx
-        tmx = (i * h + geom[0] - x) / dx
-    else:
-        si = 0
-        tdx = inf
-        tmx = inf
-    if dy > 0:
-        sj = 1
-        tdy = h / dy
-        tmy = ((j + 1) * h + geom[1] - y) / dy
-    elif dy < 0:
-        sj = -1
-        tdy = -h / dy
-        tmy = (j * h + geom[1] - y) / dy
-    else:
-        sj = 0
-        tdy = inf
-        tmy = inf
-    if dz > 0:
-        sk = 1
-        tdz = h / dz
-        tmz = ((k + 1) * h + geom[2] - z) / dz
-    elif dz < 0:
-        sk = -1
-        tdz = -h / dz
-        tmz = (k * h + geom[2] - z) / dz
-    else:
-        sk = 0
-        tdz = inf
-        tmz = inf
+    si, tdx, tmx = _dda_axis(cx - x, i, h, geom[0], x)
+    sj, tdy, tmy = _dda_axis(cy - y, j, h, geom[1], y)
+    sk, tdz, tmz = _dda_axis(cz - z, k, h, geom[2], z)
     nx, ny, nz = shape[0], shape[1], shape[2]
     while True:
         if solid[i, j, k]:
