@@ -78,9 +78,33 @@ def probe_concentration(fil, c0, sigma0, points):
     return (peak[None, :] * np.exp(-r2 / (2 * sig[None, :] ** 2))).sum(1)
 
 
+def read_datasets(path):
+    """Every dataset of an HDF5 file as {path: array}, and its root attributes."""
+    import h5py
+
+    with h5py.File(path, "r") as fh:
+        out = {}
+        fh.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
+        return out, dict(fh.attrs)
+
+
+def assert_same_data(a, b):
+    """Two HDF5 files hold bit-identical datasets and equal root attributes (but the version)."""
+    da, aa = read_datasets(a)
+    db, ab = read_datasets(b)
+    assert sorted(da) == sorted(db)
+    for key in da:
+        assert da[key].dtype == db[key].dtype and da[key].shape == db[key].shape, key
+        assert da[key].tobytes() == db[key].tobytes(), f"{key} differs"
+    for key in aa:
+        if key != "created_by":
+            assert np.all(aa[key] == ab[key]), key
+
+
 @pytest.fixture
 def s2():
     """The helpers above as one namespace."""
     return types.SimpleNamespace(open_box=open_box, uniform_velocity=uniform_velocity, write_wind=write_wind,
                                  scenario=scenario, scenario_toml=scenario_toml,
-                                 probe_concentration=probe_concentration)
+                                 probe_concentration=probe_concentration,
+                                 read_datasets=read_datasets, assert_same_data=assert_same_data)

@@ -27,25 +27,6 @@ def wind(s2, tmp_path):
     return s2.write_wind(tmp_path / "wind.h5", grid, occ, vel, frame_interval=2.0, loop=(1, 2))
 
 
-def datasets(path):
-    with h5py.File(path, "r") as fh:
-        out = {}
-        fh.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
-        return out, dict(fh.attrs)
-
-
-def assert_same_data(a, b):
-    da, aa = datasets(a)
-    db, ab = datasets(b)
-    assert sorted(da) == sorted(db)
-    for key in da:
-        assert da[key].dtype == db[key].dtype and da[key].shape == db[key].shape, key
-        assert da[key].tobytes() == db[key].tobytes(), f"{key} differs"
-    for key in aa:
-        if key != "created_by":
-            assert np.all(aa[key] == ab[key]), key
-
-
 def test_file_layout_and_contents(s2, tmp_path, wind):
     disp = dict(DISP, concentration_grid="slice", slice_height=0.5)
     out = run_dispersion(wind, s2.scenario(SOURCES, disp), tmp_path / "p.h5", seed=5, progress=False)
@@ -75,7 +56,7 @@ def test_same_seed_identical_different_seed_differs(s2, tmp_path, wind):
     a = run_dispersion(wind, sc, tmp_path / "a.h5", seed=1, progress=False)
     b = run_dispersion(wind, sc, tmp_path / "b.h5", seed=1, progress=False)
     c = run_dispersion(wind, sc, tmp_path / "c.h5", seed=2, progress=False)
-    assert_same_data(a, b)
+    s2.assert_same_data(a, b)
     with PlumeFile.open(a) as pa, PlumeFile.open(c) as pc:
         assert not np.array_equal(pa.snapshot(10), pc.snapshot(10)) or len(pa.snapshot(10)) != len(pc.snapshot(10))
 
@@ -95,7 +76,7 @@ def test_resume_after_interruption_gives_identical_data(s2, tmp_path, wind, k):
         run_dispersion(wind, sc, out, seed=10, progress=False, force=True, resume=True)
     run_dispersion(wind, sc, out, seed=9, progress=False, force=True, resume=True)
     assert not checkpoint_path(out).exists() and not partial_path(out).exists()
-    assert_same_data(ref, out)
+    s2.assert_same_data(ref, out)
 
 
 def test_resume_twice_and_via_cli(s2, tmp_path, wind):
@@ -108,7 +89,7 @@ def test_resume_twice_and_via_cli(s2, tmp_path, wind):
     with pytest.raises(SystemExit) as exc:
         main(["disperse", str(wind), str(toml), "-o", str(out), "--resume", "--quiet"])
     assert exc.value.code == 0
-    assert_same_data(ref, out)
+    s2.assert_same_data(ref, out)
 
 
 def _cli(args):
@@ -217,7 +198,7 @@ def test_ctrl_c_mid_step_checkpoints_last_snapshot(s2, tmp_path, wind, monkeypat
     with h5py.File(checkpoint_path(out), "r") as fh:
         assert fh.attrs["n_snapshots"] == 6 and fh.attrs["step_index"] == 45
     run_dispersion(wind, sc, out, progress=False, resume=True)
-    assert_same_data(ref, out)
+    s2.assert_same_data(ref, out)
 
 
 def test_concentration_volume_matches_kernel(s2, tmp_path, wind):

@@ -32,12 +32,6 @@ def wind(s2, tmp_path):
     return s2.write_wind(tmp_path / "wind.h5", grid, occ, vel, frame_interval=2.0)
 
 
-def _all_data(path):
-    with h5py.File(path, "r") as fh:
-        out = {}
-        fh.visititems(lambda n, o: out.__setitem__(n, o[...]) if isinstance(o, h5py.Dataset) else None)
-        return out
-
 
 _CHILD = textwrap.dedent("""
     import sys, numba
@@ -50,7 +44,7 @@ _CHILD = textwrap.dedent("""
 """)
 
 
-def test_dataset_does_not_depend_on_the_number_of_threads(tmp_path, wind):
+def test_dataset_does_not_depend_on_the_number_of_threads(s2, tmp_path, wind):
     here = os.path.dirname(__file__)
     outs = []
     for threads in ("1", "2"):
@@ -61,7 +55,7 @@ def test_dataset_does_not_depend_on_the_number_of_threads(tmp_path, wind):
         assert res.returncode == 0, res.stderr[-2000:]
         assert res.stdout.split()[-1] == threads  # the child really ran with that many threads
         outs.append(out)
-    a, b = _all_data(outs[0]), _all_data(outs[1])
+    a, b = s2.read_datasets(outs[0])[0], s2.read_datasets(outs[1])[0]
     assert sorted(a) == sorted(b) and a["snapshots/filaments"].shape[0] > 1000
     for key in a:
         assert a[key].tobytes() == b[key].tobytes(), key
@@ -199,7 +193,7 @@ def test_resume_gives_identical_data_with_chunk_generators(s2, tmp_path, wind):
         state = json.loads(fh.attrs["rng_state"])
         assert len(state["chunks"]) == kernels.N_CHUNKS and "release" in state
     run_dispersion(wind, scen, out, seed=2, progress=False, resume=True)
-    a, b = _all_data(full), _all_data(out)
+    a, b = s2.read_datasets(full)[0], s2.read_datasets(out)[0]
     for key in a:
         assert a[key].tobytes() == b[key].tobytes(), key
 
