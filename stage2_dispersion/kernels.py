@@ -251,6 +251,16 @@ def _move_slow(pos, i, px, py, pz, dx, dy, dz, ci, cj, ck, occ, origin, h, bound
 N_CHUNKS = 8  # fixed filament chunks per step: results never depend on the thread count
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _copy_filament(pos, birth, src, dst, i):
+    """Move filament i's state to row dst (compaction after removals)."""
+    pos[dst, 0] = pos[i, 0]
+    pos[dst, 1] = pos[i, 1]
+    pos[dst, 2] = pos[i, 2]
+    birth[dst] = birth[i]
+    src[dst] = src[i]
+
+
 # The per-range update is compiled without numba's reference counting (``_nrt=False``): it
 # allocates nothing, and with NRT the inlined helpers left atomic incref/decref pairs on the
 # array arguments inside the loop, which cost ~35 ns per filament (measured).
@@ -282,11 +292,7 @@ def _step_range(lo, hi, pos, birth, src, t, dt, vel0, vel1, w, occ, blocked, cle
             removed[s] += 1
             continue
         if alive != i:  # compact in place, keeping release order
-            pos[alive, 0] = pos[i, 0]
-            pos[alive, 1] = pos[i, 1]
-            pos[alive, 2] = pos[i, 2]
-            birth[alive] = birth[i]
-            src[alive] = src[i]
+            _copy_filament(pos, birth, src, alive, i)
         alive += 1
     return alive
 
@@ -338,11 +344,7 @@ def _step_chunks(pos, birth, src, n, t, dt, vel0, vel1, w, occ, blocked, clear, 
         lo = c * n // nc
         if alive != lo:
             for i in range(lo, ends[c]):
-                pos[alive, 0] = pos[i, 0]
-                pos[alive, 1] = pos[i, 1]
-                pos[alive, 2] = pos[i, 2]
-                birth[alive] = birth[i]
-                src[alive] = src[i]
+                _copy_filament(pos, birth, src, alive, i)
                 alive += 1
         else:
             alive = ends[c]
