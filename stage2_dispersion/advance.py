@@ -1,18 +1,22 @@
-"""The compiled filament update: every step between two snapshots in one call.
+"""The filament update: every step between two snapshots in one compiled call.
 
-One call of :func:`advance_serial` or :func:`advance_parallel` releases the filaments of
-all its steps, moves every filament
-through all of them (wind, buoyancy, random walk, collisions), drops the removed ones and
-compacts the survivors in release order.  It is the fast twin of
+One call of :meth:`Engine.run` releases the filaments of all its steps, moves every
+filament through all of them (wind, buoyancy, random walk, collisions), drops the removed
+ones and compacts the survivors in release order.  The work is done by the compiled core
+(``_filament_core.c`` through :mod:`._core`); it is the fast twin of
 :func:`plumebench.stage2_dispersion.model.reference_advance` (the tests compare them).
 
 Why this shape (measured, see ``docs/guide/performance.md``): a call per step cost
-~0.3 ms of Python and numba dispatch (half the run time of small plumes), and each
-parallel region is a point where a thread descheduled by other work stalls all the
-others.  Here the filaments are independent between snapshots, so each filament chunk
-runs *all* the steps of the call for its filaments: one parallel region per call,
-no barrier per step.  New filaments are released first (serially, cheap) and appended
-with their birth step; a chunk moves each filament from its birth step on.
+~0.3 ms of Python dispatch (half the run time of small plumes), and each parallel region
+is a point where a thread descheduled by other work stalls all the others.  Here the
+filaments are independent between snapshots, so each filament chunk runs *all* the steps
+of the call for its filaments: one parallel region per call, no barrier per step.  New
+filaments are released first (serially, cheap) and appended with their birth step; a
+chunk moves each filament from its birth step on.
+
+Threads: the parallel path hands chunks to Python threads that call the core (ctypes
+releases the GIL); they take chunk numbers from a shared atomic counter, so a thread
+slowed by other work takes fewer, and idle threads sleep on a lock (no spinning).
 
 Random numbers come from :mod:`.counter_rng` streams addressed by (key, step, filament
 id, axis), drawn inside the loop, so the result is bit-identical whatever the number of
@@ -25,15 +29,15 @@ release serial number, its random stream address).
 
 from __future__ import annotations
 
-import math
+import ctypes
+import threading
 from collections import namedtuple
+from concurrent.futures import ThreadPoolExecutor, wait
 
-import numba
 import numpy as np
 
-from plumebench.formats.grid import INLET
-from .counter_rng import poisson_count, step_normals, stream, to_uniform
-from .kernels import MOVED, REMOVED, move, wind_at
+from . import _core
+from ._streams import _ZIG_R, _ZIG_RATIO, _ZIG_X
 
 #: Live filaments (the state arrays above).
 Filaments = namedtuple("Filaments", "pos birth_step src uid")
@@ -47,8 +51,9 @@ Sources = namedtuple("Sources", "shape centre radius size rate start stop poisso
 Counters = namedtuple("Counters", "keys accumulator released removed clock")
 #: The flow and the geometry: ``vel`` (n_frames, nx, ny, nz, 3) float32 [m/s], ``occ`` labels,
 #: ``blocked`` / ``clear`` masks (:mod:`.kernels`), ``origin`` (3,) [m], ``h`` cell size [m],
-#: ``trilinear`` (else nearest), ``boundary_removes`` (grid faces are outlets, else walls).
-Flow = namedtuple("Flow", "vel occ blocked clear origin h trilinear boundary_removes")
+#: ``trilinear`` (else nearest), ``boundary_removes`` (grid faces are outlets, else walls);
+#: ``vel4``: the same wind as the core reads it (:func:`padded_wind`; made when None).
+Flow = namedtuple("Flow", "vel occ blocked clear origin h trilinear boundary_removes vel4", defaults=(None,))
 #: Model constants: ``dt`` [s], ``walk_std`` = sqrt(2 K dt) [m], per source ``buoy_coef``
 #: [m/s per ppm], ``c0`` [ppm], ``sigma0`` [m]; ``gamma`` [m^2/s].
 Physics = namedtuple("Physics", "dt walk_std buoy_coef c0 sigma0 gamma")
@@ -56,219 +61,175 @@ Physics = namedtuple("Physics", "dt walk_std buoy_coef c0 sigma0 gamma")
 #: ``frame1`` (int64) and weight ``weight`` on frame1.
 Steps = namedtuple("Steps", "step0 step1 frame0 frame1 weight")
 
-#: Source shapes as the kernel codes them.
+#: Source shapes as the core codes them.
 POINT, SPHERE, BOX = 0, 1, 2
 SHAPE_CODES = {"point": POINT, "sphere": SPHERE, "box": BOX}
-#: Status codes of :func:`advance_chunks`.
+#: Status codes of :meth:`Engine.run`.
 OK, NEED_CAPACITY, NO_RELEASE_POSITION = 0, 1, 2
 MAX_TRIES = 10_000  # release-position attempts per filament (rejection from the shape)
-#: Below this many filament-steps per call the serial path runs: waking the other threads
-#: costs more than they save (measured ~30-60 us per parallel region).
+#: Below this many filament-steps per call the serial path runs: handing chunks to other
+#: threads costs more than they save (~20-40 us per call, measured).
 PARALLEL_MIN_WORK = 30_000
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _releasable(x, y, z, occ, origin, h):
-    i = int(math.floor((x - origin[0]) / h))
-    j = int(math.floor((y - origin[1]) / h))
-    k = int(math.floor((z - origin[2]) / h))
-    if i < 0 or j < 0 or k < 0 or i >= occ.shape[0] or j >= occ.shape[1] or k >= occ.shape[2]:
-        return False
-    label = occ[i, j, k]
-    return label == 0 or label == INLET
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _release_position(key, shape, cx, cy, cz, radius, sx, sy, sz, occ, origin, h):
-    """A uniform point of the source shape in a free or inlet cell, by rejection; attempt
-    a uses uniforms 3a, 3a+1, 3a+2 of stream ``key``.  (ok, x, y, z)."""
-    if shape == POINT:
-        return True, cx, cy, cz
-    for attempt in range(MAX_TRIES):
-        u0 = to_uniform(stream(key, 3 * attempt))
-        u1 = to_uniform(stream(key, 3 * attempt + 1))
-        u2 = to_uniform(stream(key, 3 * attempt + 2))
-        if shape == BOX:
-            x, y, z = cx + (u0 - 0.5) * sx, cy + (u1 - 0.5) * sy, cz + (u2 - 0.5) * sz
-        else:  # sphere: rejection from the enclosing cube
-            qx, qy, qz = 2.0 * u0 - 1.0, 2.0 * u1 - 1.0, 2.0 * u2 - 1.0
-            if qx * qx + qy * qy + qz * qz > 1.0:
-                continue
-            x, y, z = cx + radius * qx, cy + radius * qy, cz + radius * qz
-        if _releasable(x, y, z, occ, origin, h):
-            return True, x, y, z
-    return False, cx, cy, cz
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _release(steps, n, commit, fil, sources, counts, flow, dt):
-    """Release the filaments of the call's steps after row ``n``.
-
-    Source s releases during step k (t = k dt) when start[s] <= t < stop[s] (with a 1e-9 dt
-    tolerance): Poisson(rate dt) filaments (count from stream (key 2, k, s)) or, with the
-    deterministic rule, the whole part of an accumulator that gains rate dt per step.
-    Filament j of (k, s) is placed from stream (key 1, k, s, j) and gets the next uid.
-    ``commit`` False only counts (nothing is changed).  Returns (status, new row count).
-    """
-    acc = counts.accumulator.copy()
-    next_uid = 0
-    for s in range(len(sources.rate)):
-        next_uid += counts.released[s]
-    tol = 1e-9 * dt
-    for step in range(steps.step0, steps.step1):
-        t = step * dt
-        key_pos = stream(counts.keys[1], step)
-        key_count = stream(counts.keys[2], step)
-        for s in range(len(sources.rate)):
-            if not (sources.start[s] - tol <= t < sources.stop[s] - tol):
-                continue
-            if sources.poisson:
-                k = poisson_count(stream(key_count, s), sources.rate[s] * dt)
-            else:  # GADEN's accumulator: fractional filaments carry over to later steps
-                acc[s] += sources.rate[s] * dt
-                k = int(math.floor(acc[s] + 1e-9))
-                acc[s] -= k
-            if not commit:
-                n += k
-                continue
-            key_src = stream(key_pos, s)
-            for j in range(k):
-                ok, x, y, z = _release_position(stream(key_src, j), sources.shape[s], sources.centre[s, 0],
-                                                sources.centre[s, 1], sources.centre[s, 2], sources.radius[s], sources.size[s, 0],
-                                                sources.size[s, 1], sources.size[s, 2], flow.occ, flow.origin, flow.h)
-                if not ok:
-                    return NO_RELEASE_POSITION, s
-                fil.pos[n, 0] = x
-                fil.pos[n, 1] = y
-                fil.pos[n, 2] = z
-                fil.birth_step[n] = step
-                fil.src[n] = s
-                fil.uid[n] = next_uid
-                next_uid += 1
-                n += 1
-            counts.released[s] += k
-    if commit:
-        counts.accumulator[:] = acc
-    return OK, n
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _release_all(steps, n, fil, sources, counts, flow, dt):
-    """Count, check the capacity, then release: (OK, rows) or (NEED_CAPACITY, rows needed)
-    or (NO_RELEASE_POSITION, source)."""
-    status, total = _release(steps, n, False, fil, sources, counts, flow, dt)
-    if total > fil.pos.shape[0]:
-        return NEED_CAPACITY, total
-    return _release(steps, n, True, fil, sources, counts, flow, dt)
-
-
-@numba.njit(cache=True)
-def _step_keys(keys, steps):
-    """The noise stream key of each step of the call: stream (key 0, step)."""
-    out = np.empty(steps.step1 - steps.step0, dtype=np.uint64)
-    for j in range(out.shape[0]):
-        out[j] = stream(keys[0], steps.step0 + j)
+def padded_wind(vel: np.ndarray) -> np.ndarray:
+    """The wind (n_frames, nx, ny, nz, 3) [m/s] as the core reads it: float32 (..., 4) with a
+    zero 4th component, so a cell is one aligned 16-byte load (``vel4[..., :3]`` is a view
+    of the wind itself)."""
+    vel = np.asarray(vel)
+    if vel.ndim != 5 or vel.shape[4] != 3:
+        raise ValueError(f"wind: need (n_frames, nx, ny, nz, 3) values, got {vel.shape}")
+    out = np.zeros(vel.shape[:4] + (4,), dtype=np.float32)
+    out[..., :3] = vel
     return out
 
 
-# Compiled without numba's reference counting (``_nrt=False``): it allocates nothing, and
-# with NRT the inlined helpers left atomic incref/decref pairs on the array arguments
-# inside the loop, which cost ~35 ns per filament (measured).
-@numba.njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
-def _move_rows(lo, hi, fil, steps, step_keys, flow, phys, removed):
-    """Move filaments ``lo:hi`` through the call's steps (each from its birth step on);
-    survivors are compacted to ``lo:end`` in order, removals counted per source in
-    ``removed`` (this range's own row).  Returns (``end``, filament-steps done)."""
-    pos, birth_step, src, uid = fil.pos, fil.birth_step, fil.src, fil.uid
-    vel, origin, h, dt, walk_std = flow.vel, flow.origin, flow.h, phys.dt, phys.walk_std
-    sigma0, buoy_coef = phys.sigma0, phys.buoy_coef
-    alive = lo
-    work = 0
-    inv_h = 1.0 / h
-    for i in range(lo, hi):
-        px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
-        s = src[i]
-        born = birth_step[i]
-        me = np.uint64(uid[i])
-        status = MOVED
-        for step in range(max(steps.step0, born), steps.step1):
-            j = step - steps.step0
-            work += 1
-            ux, uy, uz = wind_at(px, py, pz, vel, steps.frame0[j], steps.frame1[j], steps.weight[j], origin, inv_h,
-                                 flow.trilinear)
-            if buoy_coef[s] != 0.0:  # GADEN's law, from the filament's centre concentration
-                sig2 = sigma0[s] * sigma0[s] + phys.gamma * ((step - born) * dt)
-                uz += buoy_coef[s] * phys.c0[s] * (sigma0[s] * sigma0[s] * sigma0[s]) / (sig2 * math.sqrt(sig2))
-            rx = ry = rz = 0.0
-            if walk_std > 0.0:  # the filament's three normals of this step
-                zx, zy, zz = step_normals(step_keys[j], me)
-                rx, ry, rz = walk_std * zx, walk_std * zy, walk_std * zz
-            status, px, py, pz = move(px, py, pz, ux * dt, uy * dt, uz * dt, rx, ry, rz, flow.occ, flow.blocked,
-                                      flow.clear, origin, h, inv_h, flow.boundary_removes)
-            if status == REMOVED:
-                break
-        if status == REMOVED:
-            removed[s] += 1
-            continue
-        pos[alive, 0] = px
-        pos[alive, 1] = py
-        pos[alive, 2] = pz
-        if alive != i:  # compact in place, keeping release order
-            birth_step[alive] = born
-            src[alive] = s
-            uid[alive] = uid[i]
-        alive += 1
-    return alive, work
+def flow_model(flow: Flow, inv_h: float | None = None) -> tuple[_core.Model, list]:
+    """A core :class:`~._core.Model` holding ``flow`` (the other fields zero) and the arrays
+    it points into (keep them alive while the model is used)."""
+    m = _core.Model()
+    vel = padded_wind(flow.vel) if flow.vel4 is None else flow.vel4
+    if vel.shape != tuple(flow.vel.shape[:4]) + (4,):
+        raise ValueError(f"vel4 {vel.shape} does not hold the wind {flow.vel.shape}")
+    m.vel = _core.address(vel, np.float32, "wind")
+    m.n_frames, m.nx, m.ny, m.nz = vel.shape[:4]
+    if tuple(flow.occ.shape) != tuple(vel.shape[1:4]):
+        raise ValueError(f"wind {vel.shape} does not match the occupancy grid {flow.occ.shape}")
+    for name in ("occ", "blocked", "clear"):
+        arr = getattr(flow, name)
+        if arr.shape != flow.occ.shape:
+            raise ValueError(f"{name} mask {arr.shape} does not match the occupancy grid {flow.occ.shape}")
+        setattr(m, name, _core.address(arr, np.uint8, name))
+    m.origin[:] = [float(v) for v in flow.origin]
+    m.h = float(flow.h)
+    m.inv_h = 1.0 / m.h if inv_h is None else float(inv_h)
+    m.trilinear, m.boundary_removes = int(bool(flow.trilinear)), int(bool(flow.boundary_removes))
+    m.zig_x, m.zig_ratio, m.zig_r = _ZIG_X.ctypes.data, _ZIG_RATIO.ctypes.data, float(_ZIG_R)
+    return m, [vel, flow.occ, flow.blocked, flow.clear, _ZIG_X, _ZIG_RATIO]
 
 
-@numba.njit(cache=True, error_model="numpy")
-def advance_serial(fil, n, sources, counts, steps, flow, phys):
-    """One call's steps on the calling thread: (status, value) as :func:`_release_all`,
-    value = live filaments when OK."""
-    status, total = _release_all(steps, n, fil, sources, counts, flow, phys.dt)
-    if status != OK:
-        return status, total
-    alive, work = _move_rows(0, total, fil, steps, _step_keys(counts.keys, steps), flow, phys, counts.removed)
-    counts.clock[0] = alive
-    counts.clock[1] = steps.step1
-    counts.clock[2] += work
-    return OK, alive
+_pool_lock = threading.Lock()
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def advance_parallel(n_chunks, fil, n, sources, counts, steps, flow, phys):
-    """:func:`advance_serial` with the filaments split into ``n_chunks`` chunks moved in
-    parallel (one parallel region per call)."""
-    status, total = _release_all(steps, n, fil, sources, counts, flow, phys.dt)
-    if status != OK:
-        return status, total
-    # Chunk c holds rows [c n / n_chunks, (c + 1) n / n_chunks); which thread runs it
-    # changes nothing (every draw is addressed by the filament's uid).
-    step_keys = _step_keys(counts.keys, steps)
-    ends = np.zeros(n_chunks, dtype=np.int64)
-    work = np.zeros(n_chunks, dtype=np.int64)
-    removed_chunk = np.zeros((n_chunks, counts.removed.shape[0]), dtype=np.int64)
-    for c in numba.prange(n_chunks):
-        ends[c], work[c] = _move_rows(c * total // n_chunks, (c + 1) * total // n_chunks, fil, steps, step_keys,
-                                      flow, phys, removed_chunk[c])
-    alive = ends[0]
-    for c in range(1, n_chunks):  # close the gaps between chunks (serial, in release order)
-        lo = c * total // n_chunks
-        if alive == lo:
-            alive = ends[c]
-            continue
-        for i in range(lo, ends[c]):
-            fil.pos[alive, 0] = fil.pos[i, 0]
-            fil.pos[alive, 1] = fil.pos[i, 1]
-            fil.pos[alive, 2] = fil.pos[i, 2]
-            fil.birth_step[alive] = fil.birth_step[i]
-            fil.src[alive] = fil.src[i]
-            fil.uid[alive] = fil.uid[i]
-            alive += 1
-    for c in range(n_chunks):
-        for s in range(counts.removed.shape[0]):
-            counts.removed[s] += removed_chunk[c, s]
-        counts.clock[2] += work[c]
-    counts.clock[0] = alive
-    counts.clock[1] = steps.step1
-    return OK, alive
+def _workers(n: int) -> ThreadPoolExecutor:
+    """The shared pool of helper threads, grown to at least ``n``."""
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is None or _pool_size < n:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="plumebench-stage2")
+            _pool_size = n
+        return _pool
+
+
+class Engine:
+    """One run's model for the compiled core: flow, physics, sources, counters and the
+    filament arrays (:meth:`bind` after they are reallocated).  The arrays are used in
+    place; the engine keeps references to them."""
+
+    def __init__(self, flow: Flow, phys: Physics, sources: Sources, counters: Counters, fil: Filaments):
+        m, self._keep = flow_model(flow)
+        ns = len(sources.rate)
+        per_source = dict(buoy_coef=phys.buoy_coef, c0=phys.c0, sigma0=phys.sigma0, radius=sources.radius,
+                          rate=sources.rate, start=sources.start, stop=sources.stop,
+                          accumulator=counters.accumulator)
+        for name, arr in per_source.items():
+            if arr.shape != (ns,):
+                raise ValueError(f"{name}: {arr.shape} values for {ns} sources")
+            setattr(m, name, _core.address(arr, np.float64, name))
+        for name, arr in (("released", counters.released), ("removed", counters.removed)):
+            setattr(m, name, _core.address(arr, np.int64, name))
+        m.shape = _core.address(sources.shape, np.int64, "shape")
+        m.centre = _core.address(sources.centre, np.float64, "centre")
+        m.size = _core.address(sources.size, np.float64, "size")
+        if sources.centre.shape != (ns, 3) or sources.size.shape != (ns, 3) or sources.shape.shape != (ns,):
+            raise ValueError("source table: shape, centre and size need one row per source")
+        m.keys = _core.address(counters.keys, np.uint64, "keys")
+        m.clock = _core.address(counters.clock, np.int64, "clock")
+        m.dt, m.walk_std, m.gamma = float(phys.dt), float(phys.walk_std), float(phys.gamma)
+        m.n_sources, m.poisson = ns, int(bool(sources.poisson))
+        self._keep += [*per_source.values(), counters.released, counters.removed, sources.shape, sources.centre,
+                       sources.size, counters.keys, counters.clock]
+        self.model = m
+        self.n_sources = ns
+        self._value = np.zeros(1, dtype=np.int64)
+        self._fil: Filaments | None = None
+        self.bind(fil)
+
+    def bind(self, fil: Filaments) -> None:
+        """Point the core at (new) filament arrays of one capacity."""
+        cap = fil.pos.shape[0]
+        if fil.pos.shape != (cap, 3) or any(a.shape != (cap,) for a in fil[1:]):
+            raise ValueError("filament arrays of different capacities")
+        m = self.model
+        m.pos = _core.address(fil.pos, np.float64, "pos")
+        m.birth_step = _core.address(fil.birth_step, np.int64, "birth_step")
+        m.uid = _core.address(fil.uid, np.int64, "uid")
+        m.src = _core.address(fil.src, np.int32, "src")
+        m.cap = cap
+        self._fil = fil
+
+    def run(self, n: int, steps: Steps, threads: int = 1) -> tuple[int, int]:
+        """Release and move the filaments of rows ``0:n`` through ``steps``: (status, value)
+        = (OK, live filaments), (NEED_CAPACITY, rows needed: :meth:`bind` larger arrays and
+        call again; nothing was changed) or (NO_RELEASE_POSITION, source index).  With
+        ``threads`` > 1 the rows are split into 4 chunks per thread moved in parallel."""
+        k = steps.step1 - steps.step0
+        frame0 = np.ascontiguousarray(steps.frame0, dtype=np.int64)
+        frame1 = np.ascontiguousarray(steps.frame1, dtype=np.int64)
+        weight = np.ascontiguousarray(steps.weight, dtype=np.float64)
+        if frame0.shape != (k,) or frame1.shape != (k,) or weight.shape != (k,):
+            raise ValueError(f"steps {steps.step0}..{steps.step1}: need {k} frames and weights")
+        keys = np.empty(k, dtype=np.uint64)
+        st = _core.Steps(steps.step0, steps.step1, frame0.ctypes.data, frame1.ctypes.data, weight.ctypes.data,
+                         keys.ctypes.data)
+        m_addr, st_addr = ctypes.addressof(self.model), ctypes.addressof(st)
+        value = self._value
+        ns = self.n_sources
+        if threads <= 1:
+            scratch = np.zeros(2 + ns, dtype=np.int64)
+            status = _core.lib.pb_advance_serial(m_addr, st_addr, n, value.ctypes.data, scratch.ctypes.data)
+            return status, int(value[0])
+        status = _core.lib.pb_release(m_addr, st_addr, n, value.ctypes.data)
+        if status != OK:
+            return status, int(value[0])
+        total = int(value[0])
+        n_chunks = 4 * threads
+        counter = np.zeros(1, dtype=np.int64)
+        ends, work = np.zeros(n_chunks, dtype=np.int64), np.zeros(n_chunks, dtype=np.int64)
+        removed = np.zeros((n_chunks, ns), dtype=np.int64)
+        args = (m_addr, st_addr, total, n_chunks, counter.ctypes.data, ends.ctypes.data, work.ctypes.data,
+                removed.ctypes.data)
+        helpers = [_workers(threads - 1).submit(_core.lib.pb_move_chunks, *args) for _ in range(threads - 1)]
+        # Ctrl-C must not leave the state half-moved: the call is finished (every chunk
+        # moved, the gaps closed) before the interrupt goes on.
+        interrupted = None
+        try:
+            _core.lib.pb_move_chunks(*args)
+        except KeyboardInterrupt as exc:  # raised after the call returned, or before it began:
+            interrupted = exc             # either way this takes the chunks left, if any
+            _core.lib.pb_move_chunks(*args)
+        interrupted = _wait_through_interrupts(helpers) or interrupted
+        alive = _core.lib.pb_finish(m_addr, st_addr, total, n_chunks, ends.ctypes.data, work.ctypes.data,
+                                    removed.ctypes.data)
+        if interrupted is not None:
+            raise interrupted
+        return OK, int(alive)
+
+
+def _wait_through_interrupts(futures) -> KeyboardInterrupt | None:
+    """Wait for every helper thread's call, even through Ctrl-C (returned, for the caller
+    to raise once the call is complete)."""
+    interrupted = None
+    while True:
+        try:
+            wait(futures)
+            break
+        except KeyboardInterrupt as exc:
+            interrupted = exc
+    for f in futures:
+        f.result()
+    return interrupted

@@ -14,7 +14,7 @@ import numpy as np
 
 from plumebench.formats.grid import INLET, OBSTACLE, OUTLET
 from plumebench.formats.windfile import frame_weights
-from . import counter_rng as rng
+from . import _streams as rng
 
 FREE = 0
 
@@ -261,6 +261,8 @@ def _collide(p, a, r, occ, origin, h, boundary_removes):
 def reference_advance(sim, state: dict, n_steps: int) -> dict:
     """Advance a :meth:`Simulation.get_state` state by ``n_steps`` steps with the model above,
     using ``sim``'s parameters, wind and stream keys; returns the new state (same keys)."""
+    from .counter_rng import step_normals_of  # numba: the reference loads it only when run
+
     st = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in state.items()}
     src_t, flow, phys, keys = sim.source_table, sim.flow, sim.physics, sim.stream_keys
     dt, origin, h = phys.dt, flow.origin, flow.h
@@ -299,7 +301,7 @@ def reference_advance(sim, state: dict, n_steps: int) -> dict:
         r = np.zeros_like(u)  # 3. displacement
         if phys.walk_std > 0:
             step_key = np.uint64(rng.stream_np(keys[0], k))
-            r = phys.walk_std * rng.step_normals_of(step_key, st["uid"].astype(np.uint64))
+            r = phys.walk_std * step_normals_of(step_key, st["uid"].astype(np.uint64))
         st["pos"], removed = _collide(st["pos"], u * dt, r, flow.occ, origin, h, flow.boundary_removes)  # 4.
         st["removed_count"] += np.bincount(s_idx[removed], minlength=len(src_t.rate))  # 5.
         for name in ("pos", "birth_step", "src", "uid"):

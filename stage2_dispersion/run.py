@@ -40,7 +40,6 @@ from plumebench.seeds import check_seed, seed_attr
 from plumebench.write_errors import abandon_open_h5, h5_output, reraise_write_error
 from plumebench.formats.windfile import read_wind_file
 from .config import Stage2Config
-from .kernels import concentration_on_grid, concentration_on_slice
 from plumebench.formats.plumefile import PlumeWriter, sources_array
 from .simulation import Simulation
 
@@ -115,6 +114,8 @@ def _concentration(sim: Simulation, filaments: np.ndarray) -> np.ndarray | None:
     kind = sim.config.concentration_grid
     if kind == "none":
         return None
+    from .concentration import concentration_on_grid, concentration_on_slice  # numba: only when asked for
+
     args = (filaments, sim.c0, sim.sigma0, sim.grid)
     if kind == "volume":
         return concentration_on_grid(*args, cutoff_sigmas=sim.config.cutoff_sigmas,
@@ -168,7 +169,7 @@ def run_dispersion(wind_path: str | os.PathLike, scenario: Stage2Config,
     stats : dict or None
         Filled with run figures: ``filament_steps``, ``n_snapshots``, ``max_live``.
     threads : int or None
-        Threads of the filament update (default: numba's, one per CPU); the results do
+        Threads of the filament update (default: :func:`plumebench.threads.default_threads`, one per CPU); the results do
         not depend on it.
 
     Returns

@@ -18,15 +18,15 @@ import warnings
 from dataclasses import asdict
 from typing import Sequence
 
-import numba
 import numpy as np
 
 from plumebench.errors import ConfigError
+from plumebench.threads import default_threads
 from plumebench.formats.grid import OBSTACLE
 from plumebench.formats.windfile import WindData, frame_weights
 from . import advance, kernels
 from .config import DispersionConfig, SourceConfig
-from .counter_rng import N_KEYS, keys_from_generator
+from ._streams import N_KEYS, keys_from_generator
 from .gases import specific_gravity
 from .model import (
     air_molar_density, buoyancy_coefficient, filament_moles)
@@ -61,8 +61,8 @@ class Simulation:
     where : str
         Names the scenario in error messages.
     threads : int or None
-        Threads of the filament update (None: numba's current number); results do not
-        depend on it.
+        Threads of the filament update (None: :func:`plumebench.threads.default_threads`);
+        results do not depend on it.
 
     Attributes
     ----------
@@ -94,7 +94,10 @@ class Simulation:
         if vel.ndim == 4:
             vel = vel[None]
         vel[:, self.occupancy == OBSTACLE] = 0.0
-        self.velocity = np.ascontiguousarray(vel)
+        # The core's copy (16-byte cells); ``velocity`` is a view of it, not a second copy.
+        self._velocity4 = advance.padded_wind(vel)
+        del vel
+        self.velocity = self._velocity4[..., :3]
         self.frame_interval = float(wind.frame_interval)
         self.loop = wind.loop
         self.sources = validate_sources(sources, self.grid, self.occupancy, where)
@@ -130,7 +133,7 @@ class Simulation:
         self.stream_keys = keys_from_generator(np.random.Generator(np.random.PCG64(self.seed)))
         self.flow = advance.Flow(self.velocity, self.occupancy, kernels.blocked_mask(self.occupancy),
                                  kernels.clear_mask(self.occupancy), self.origin, self.h, self.trilinear,
-                                 self.boundary_removes)
+                                 self.boundary_removes, self._velocity4)
         self.physics = advance.Physics(self.dt, self.walk_std, self.buoy_coef, self.c0, self.sigma0,
                                        float(cfg.gamma))
         self.source_table = advance.Sources(
@@ -146,6 +149,7 @@ class Simulation:
         self.counters = advance.Counters(self.stream_keys, np.zeros(ns), np.zeros(ns, dtype=np.int64),
                                          np.zeros(ns, dtype=np.int64), self._clock)
         self.fil = self._allocate(1024)
+        self.engine = advance.Engine(self.flow, self.physics, self.source_table, self.counters, self.fil)
         self._steady_frames: dict = {}
         self._path_cost: list = [None, None]  # wall s per filament-step: serial, parallel
         self._path_calls = [0, 0]  # calls timed per path (the first is not counted)
@@ -230,6 +234,7 @@ class Simulation:
         grown = self._allocate(max(n, 2 * cap))
         for old, new in zip(self.fil, grown):
             new[: self.n_live] = old[: self.n_live]
+        self.engine.bind(grown)
         self.fil = grown  # one assignment: an interrupt never sees half-grown arrays
 
     # ----------------------------------------------------------------- stepping
@@ -254,28 +259,14 @@ class Simulation:
         if step1 <= step0:
             return
         steps = self._steps(step0, step1)
-        threads = self.threads or numba.get_num_threads()
+        threads = self.threads or default_threads()
         while True:
             n = self.n_live
             work = n * (step1 - step0)
             eligible = threads > 1 and work >= max(1, advance.PARALLEL_MIN_WORK)
             parallel = eligible and self._choose_parallel()
             t0 = time.perf_counter()
-            if parallel:
-                old_threads = numba.get_num_threads()
-                numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-                # Hand the chunks out one at a time, several per thread: a thread slowed by
-                # other work (the writer's compression, other processes) takes fewer.
-                old_chunk = numba.set_parallel_chunksize(1)
-                try:
-                    status, value = advance.advance_parallel(4 * threads, self.fil, n, self.source_table,
-                                                             self.counters, steps, self.flow, self.physics)
-                finally:
-                    numba.set_parallel_chunksize(old_chunk)
-                    numba.set_num_threads(old_threads)
-            else:
-                status, value = advance.advance_serial(self.fil, n, self.source_table, self.counters, steps,
-                                                       self.flow, self.physics)
+            status, value = self.engine.run(n, steps, threads if parallel else 1)
             if status == advance.NEED_CAPACITY:
                 self._ensure_capacity(int(value))
                 continue

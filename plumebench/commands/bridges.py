@@ -20,7 +20,7 @@ def export_vtk_command(source: Path, output: Path, stride: int, cutoff: float, f
     """A wind.h5 or plume.h5 -> temporal VTKHDF ImageData: occupancy, wind velocity [m/s] and
     (plume files) concentration [ppm] per snapshot, one cell per voxel."""
     from plumebench.interop.vtkhdf import export_vtkhdf
-    from plumebench.stage2_dispersion.kernels import concentration_on_grid
+    from plumebench.stage2_dispersion.concentration import concentration_on_grid
 
     res = export_vtkhdf(source, output, stride, cutoff, force=force, progress=None, kernel=concentration_on_grid)
     n, times = res["steps"], res["times"]

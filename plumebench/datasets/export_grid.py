@@ -6,7 +6,7 @@ or at the cell centres' x, y on the plane z = ``height`` (``(n, n_gas, nx, ny)``
 ``C = sum_i c0 (sigma0 / sigma_i)^3 exp(-r^2 / (2 sigma_i^2))`` over filaments within
 ``cutoff_sigmas`` sigma (no obstacle line-of-sight test; obstacle cells are 0).
 
-The kernel is stage 2's ``kernels.concentration_on_grid`` / ``concentration_on_slice``
+The kernel is stage 2's ``concentration.concentration_on_grid`` / ``concentration_on_slice``
 (numba); a plain numpy fallback (:func:`numpy_concentration`) is used when that module
 cannot be imported.
 
@@ -79,8 +79,8 @@ def open_npy_output(path: Path, shape: tuple[int, ...]):
 
 def _kernel():
     try:
-        from plumebench.stage2_dispersion import kernels
-        return kernels.concentration_on_grid, kernels.concentration_on_slice, "stage2 kernels (numba)"
+        from plumebench.stage2_dispersion import concentration as kernels
+        return kernels.concentration_on_grid, kernels.concentration_on_slice, "stage2 concentration kernels (numba)"
     except (ImportError, AttributeError):
         return None, None, "numpy fallback"
 

@@ -8,7 +8,7 @@ import pytest
 
 from plumebench.cli import main
 from plumebench.interop.vtkhdf import VTKHDFImage, export_vtkhdf
-from plumebench.stage2_dispersion.kernels import concentration_on_grid
+from plumebench.stage2_dispersion.concentration import concentration_on_grid
 from plumebench.formats.grid import OBSTACLE
 
 import bridge_data as bd

@@ -79,3 +79,21 @@ def test_poisson_counts_follow_the_poisson_law(mean):
     if mean <= cr.POISSON_PART:
         u = cr.to_uniform_np(cr.stream_np(cr.stream_np(np.uint64(11), np.arange(2000, dtype=np.uint64)), 0))
         np.testing.assert_array_equal(counts[:2000], stats.poisson.ppf(u, mean))
+
+
+def test_the_compiled_core_draws_the_same_bits_as_the_numba_streams():
+    # The stage 2 core (C) and counter_rng (numba, used by the reference model) are two
+    # statements of one generator: every normal, the ziggurat's rare wedge and tail draws
+    # included, and every Poisson count must be the same double / integer.
+    from plumebench.stage2_dispersion import kernels
+
+    uids = np.concatenate([np.arange(100_000, dtype=np.uint64), np.array([2 ** 62, 2 ** 63 - 1], dtype=np.uint64)])
+    for step_key in (np.uint64(0), cr.stream_np(5, 17), np.uint64(2 ** 64 - 1)):
+        a = kernels.step_normals_of(step_key, uids)
+        b = cr.step_normals_of(np.uint64(step_key), uids)
+        assert a.tobytes() == b.tobytes()
+        assert (np.abs(a) > 3.442619855899).sum() > 10  # the tail path was taken
+    for mean in (0.0, 0.05, 3.0, 100.0, 256.0, 1000.0):
+        for key in range(200):
+            k = cr.stream_np(9, key)
+            assert kernels.poisson_count(k, mean) == cr.poisson_count(np.uint64(k), mean)

@@ -210,7 +210,7 @@ def test_ctrl_c_between_snapshots_checkpoints_the_current_step(s2, tmp_path, win
 
 
 def test_concentration_volume_matches_kernel(s2, tmp_path, wind):
-    from plumebench.stage2_dispersion.kernels import concentration_on_grid
+    from plumebench.stage2_dispersion.concentration import concentration_on_grid
 
     disp = dict(DISP, concentration_grid="volume", cutoff_sigmas=4.0)
     out = run_dispersion(wind, s2.scenario(SOURCES, disp), tmp_path / "v.h5", progress=False)

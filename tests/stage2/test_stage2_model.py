@@ -9,7 +9,7 @@ import pytest
 from plumebench.errors import ConfigError
 from plumebench.formats.grid import OBSTACLE, Grid
 from plumebench.formats.windfile import WindData
-from plumebench.stage2_dispersion import kernels
+from plumebench.stage2_dispersion import concentration, kernels
 from plumebench.stage2_dispersion.config import DispersionConfig, SourceConfig
 from plumebench.stage2_dispersion.gases import GAS_NAMES, canonical_gas, gaden_gas_id, specific_gravity
 from plumebench.stage2_dispersion.model import (
@@ -140,12 +140,12 @@ def test_concentration_kernels_match_brute_force():
     fil = np.column_stack([rng.uniform(-0.5, 1.5, 60), rng.uniform(0, 1.5, 60), rng.uniform(0, 0.8, 60),
                            rng.uniform(0.05, 0.3, 60), rng.integers(0, 2, 60)]).astype(np.float32)
     c0, sigma0 = np.array([10.0, 4.0]), np.array([0.1, 0.05])
-    vol = kernels.concentration_on_grid(fil, c0, sigma0, grid, cutoff_sigmas=3.0)
+    vol = concentration.concentration_on_grid(fil, c0, sigma0, grid, cutoff_sigmas=3.0)
     pts = grid.centers().reshape(-1, 3)
     np.testing.assert_allclose(vol.ravel(), _brute(fil, c0, sigma0, pts, 3.0), rtol=1e-5, atol=1e-7)
-    by_gas = kernels.concentration_on_grid(fil, c0, sigma0, grid, source_gas=np.array([0, 1]))
+    by_gas = concentration.concentration_on_grid(fil, c0, sigma0, grid, source_gas=np.array([0, 1]))
     np.testing.assert_allclose(by_gas.sum(0), vol, rtol=1e-6, atol=1e-7)
-    sl = kernels.concentration_on_slice(fil, c0, sigma0, grid, height=0.37, cutoff_sigmas=5.0)
+    sl = concentration.concentration_on_slice(fil, c0, sigma0, grid, height=0.37, cutoff_sigmas=5.0)
     xy = grid.centers()[:, :, 0].reshape(-1, 3).copy()
     xy[:, 2] = 0.37
     np.testing.assert_allclose(sl.ravel(), _brute(fil, c0, sigma0, xy, 5.0), rtol=1e-5, atol=1e-7)

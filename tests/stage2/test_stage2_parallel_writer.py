@@ -194,9 +194,9 @@ def test_the_faster_path_is_chosen_and_the_slower_one_probed(monkeypatch):
     # (on a busy machine the parallel path can lose), retrying the other now and then.
     monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
     used = []
-    for name in ("advance_serial", "advance_parallel"):
-        real = getattr(advance, name)
-        monkeypatch.setattr(advance, name, lambda *a, _real=real, _name=name: used.append(_name) or _real(*a))
+    real = advance.Engine.run
+    monkeypatch.setattr(advance.Engine, "run", lambda self, n, steps, threads=1: used.append(
+        "advance_parallel" if threads > 1 else "advance_serial") or real(self, n, steps, threads))
     sim = _busy_simulation(2)
     sim.advance_to_step(2)  # filaments released: every call from now on may go parallel
     sim._ensure_capacity(100_000)  # no call repeated for want of room
