@@ -5,7 +5,7 @@ import sys
 
 from setuptools import Extension, setup
 
-# No fused multiply-adds: the same seed gives the same bits on every machine.  Inline sqrt
+# No fused multiply-adds: the same seed gives the same bits whatever the CPU.  Inline sqrt
 # (no errno) and no trapping math change no result.
 flags = [] if sys.platform == "win32" else ["-O3", "-std=gnu11", "-ffp-contract=off", "-fno-math-errno",
                                              "-fno-trapping-math"]

@@ -12,14 +12,16 @@ the process's peak RSS (and its CPU time per filament-step, which a busy machine
 less); the median of ``--repeat`` runs is printed.  "loaded" rows run with
 one CPU-bound process per core started (and stopped) by the benchmark, and are compared with
 the idle row of the same thread count.  The cold row times the same 1000/s run in a process
-whose kernel cache folder is empty (compilation included).
+whose kernel cache folder is empty (compilation included).  The control at the end runs two
+1-thread processes side by side: how much slower each is than one alone bounds what 2
+threads can gain on the machine (see :func:`side_by_side_slowdown`).
 
 Targets (issue 14, quiet 2-core machine): 1000/s without writing <= 40 ns (1 thread),
 <= 23 ns (2 threads); with writing (gzip) <= 2.1 s (1 thread), <= 1.7 s (2 threads);
 100/s <= 35 ns (1 thread); loaded <= 2.5 x idle; peak RSS <= 120 MB (writing).
 
 Options: ``--repeat N`` (3), ``--duration S`` (300), ``--compression gzip|zstd|none``,
-``--no-load`` (skip the loaded rows), ``--no-cold``.  The script only uses APIs that
+``--no-load`` (skip the loaded rows), ``--no-cold``, ``--no-pair`` (skip the control).  The script only uses APIs that
 older versions have too, so it can time another checkout (run it with that checkout's
 python).
 """
@@ -134,6 +136,25 @@ class CpuHogs:
             p.wait()
 
 
+def side_by_side_slowdown(args) -> tuple[float, float]:
+    """The machine's own ceiling for 2 threads: the wall time of a 1-thread run while a
+    second, identical 1-thread run goes on beside it, over the time of one run alone (the
+    median of ``--repeat`` pairs).  No threading is involved, so a ratio r > 1 is what the
+    two cores lose by running this code together (shared execution units, caches, or the
+    host's scheduling of the vCPUs): 2 threads can be at most 2 / r times faster than 1.
+    Returns (median ratio, median time alone [s])."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    ratios, alone = [], []
+    for _ in range(args.repeat):
+        one = measure(1000.0, False, 1, args)["wall_s"]
+        with ThreadPoolExecutor(2) as pool:
+            pair = [r["wall_s"] for r in pool.map(lambda _: measure(1000.0, False, 1, args), range(2))]
+        ratios.append(sum(pair) / 2 / one)
+        alone.append(one)
+    return sorted(ratios)[len(ratios) // 2], sorted(alone)[len(alone) // 2]
+
+
 def median_run(rate, write, threads, args) -> dict:
     runs = [measure(rate, write, threads, args) for _ in range(args.repeat)]
     best = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
@@ -148,6 +169,7 @@ def main() -> None:
     ap.add_argument("--compression", default="gzip", choices=["gzip", "zstd", "none"])
     ap.add_argument("--no-load", action="store_true", help="skip the rows with CPU-bound processes beside")
     ap.add_argument("--no-cold", action="store_true", help="skip the empty-cache row")
+    ap.add_argument("--no-pair", action="store_true", help="skip the control of two 1-thread runs side by side")
     ap.add_argument("--case", nargs=3, help=argparse.SUPPRESS)  # internal: RATE WRITE WARM in this process
     args = ap.parse_args()
     if args.case:
@@ -202,6 +224,10 @@ def main() -> None:
     print(f"peak RSS with writing: {rss:.0f} MB [target <= 120 MB] {'ok' if rss <= 120 else 'MISSED'}")
     one, two = idle[1]["wall_s"], idle[2]["wall_s"]
     print(f"2 threads vs 1 (idle): {one / two:.2f} x faster")
+    if not args.no_pair:
+        ratio, alone = side_by_side_slowdown(args)
+        print(f"control: two 1-thread runs side by side each take {ratio:.2f} x the time of one alone "
+              f"({alone:.2f} s): on this machine 2 threads can be at most {2 / ratio:.2f} x faster than 1")
     print("ns/fs = wall time of the whole run / filament-steps (release, update, output, writing); cpu ns = the\n"
           "process's CPU time (all its threads) / filament-steps: on a busy machine the steadier figure;\n"
           "load = the 1-minute load average when the row finished (other processes, CPU hogs included)")

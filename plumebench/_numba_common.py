@@ -1,7 +1,8 @@
-"""Numba helpers shared by the stages' kernels: the voxel walk and the trilinear corner rule.
+"""Numba helpers shared by stage 3's kernels: the voxel walk and the trilinear corner rule.
 
-Leaf module (imports numba and numpy only), so stage 2 and stage 3 kernels use the same
-code for the same geometry.
+Leaf module (imports numba and numpy only).  Stage 2's compiled core
+(``stage2_dispersion/_filament_core.c``) states the same corner rule in C; the tests check
+it against the model (:mod:`plumebench.stage2_dispersion.model`).
 """
 
 from __future__ import annotations
@@ -66,7 +67,6 @@ def trilinear_corner(x, origin, h, n):
     return trilinear_corner_cells((x - origin) / h - 0.5, n)
 
 
-# ----------------------------------------------------------------------------- stage 2 (added)
 @njit(cache=True, inline="always")
 def trilinear_corner_cells(f, n):
     """:func:`trilinear_corner` from the cell coordinate ``f`` = (x - origin) / h - 0.5
@@ -78,37 +78,3 @@ def trilinear_corner_cells(f, n):
     if i >= n - 1:
         return n - 1, n - 1, 0.0
     return i, i + 1, f - i
-
-
-@njit(cache=True, inline="always", fastmath={"contract"})
-def trilinear_vector(field, frame, gx, gy, gz):
-    """Trilinear interpolation of a cell-centred 3-vector field ``field[frame, i, j, k, 0:3]``
-    (float32) at cell coordinates ``g = (x - origin) / h`` (the corner rule of
-    :func:`trilinear_corner`): the three components as float32.
-
-    In float32 throughout (measured ~30 % faster than widening each corner to float64); the
-    rounding, ~1e-7 of the field's magnitude, is that of the stored float32 values."""
-    i0, i1, wx = trilinear_corner_cells(gx - 0.5, field.shape[1])
-    j0, j1, wy = trilinear_corner_cells(gy - 0.5, field.shape[2])
-    k0, k1, wz = trilinear_corner_cells(gz - 0.5, field.shape[3])
-    fx, fy, fz = np.float32(wx), np.float32(wy), np.float32(wz)
-    out0 = out1 = out2 = np.float32(0.0)
-    for c in range(3):
-        v000, v100 = field[frame, i0, j0, k0, c], field[frame, i1, j0, k0, c]
-        v010, v110 = field[frame, i0, j1, k0, c], field[frame, i1, j1, k0, c]
-        v001, v101 = field[frame, i0, j0, k1, c], field[frame, i1, j0, k1, c]
-        v011, v111 = field[frame, i0, j1, k1, c], field[frame, i1, j1, k1, c]
-        a00 = v000 + fx * (v100 - v000)
-        a10 = v010 + fx * (v110 - v010)
-        a01 = v001 + fx * (v101 - v001)
-        a11 = v011 + fx * (v111 - v011)
-        b0 = a00 + fy * (a10 - a00)
-        b1 = a01 + fy * (a11 - a01)
-        value = b0 + fz * (b1 - b0)
-        if c == 0:
-            out0 = value
-        elif c == 1:
-            out1 = value
-        else:
-            out2 = value
-    return out0, out1, out2

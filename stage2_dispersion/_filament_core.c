@@ -9,8 +9,9 @@
  * ~70 us of numba dispatch with nested tuples (half the run time of small plumes).
  *
  * Arithmetic is IEEE double (float for the stored float32 wind, as numba did) with no
- * contraction into fused multiply-adds (-ffp-contract=off in setup.py), so a run gives the
- * same bits on any x86-64 or arm64 machine.  The model it implements is stated in
+ * contraction into fused multiply-adds (-ffp-contract=off in setup.py), so a run's bits do
+ * not depend on the CPU's instruction set; exp and log (ziggurat rare paths, Poisson
+ * counts) come from the C library.  The model it implements is stated in
  * plumebench/stage2_dispersion/model.py (the tests compare the two); the random streams
  * are those of counter_rng.py (the tests compare them bit for bit).
  *

@@ -70,6 +70,9 @@ MAX_TRIES = 10_000  # release-position attempts per filament (rejection from the
 #: Below this many filament-steps per call the serial path runs: handing chunks to other
 #: threads costs more than they save (~20-40 us per call, measured).
 PARALLEL_MIN_WORK = 30_000
+#: Chunks per thread on the parallel path: several, so that a thread slowed by other work
+#: takes fewer and the last chunk leaves the other threads idle only briefly.
+CHUNKS_PER_THREAD = 4
 
 
 def padded_wind(vel: np.ndarray) -> np.ndarray:
@@ -176,7 +179,8 @@ class Engine:
         """Release and move the filaments of rows ``0:n`` through ``steps``: (status, value)
         = (OK, live filaments), (NEED_CAPACITY, rows needed: :meth:`bind` larger arrays and
         call again; nothing was changed) or (NO_RELEASE_POSITION, source index).  With
-        ``threads`` > 1 the rows are split into 4 chunks per thread moved in parallel."""
+        ``threads`` > 1 the rows are split into :data:`CHUNKS_PER_THREAD` chunks per thread moved
+        in parallel."""
         k = steps.step1 - steps.step0
         frame0 = np.ascontiguousarray(steps.frame0, dtype=np.int64)
         frame1 = np.ascontiguousarray(steps.frame1, dtype=np.int64)
@@ -197,7 +201,7 @@ class Engine:
         if status != OK:
             return status, int(value[0])
         total = int(value[0])
-        n_chunks = 4 * threads
+        n_chunks = CHUNKS_PER_THREAD * threads
         counter = np.zeros(1, dtype=np.int64)
         ends, work = np.zeros(n_chunks, dtype=np.int64), np.zeros(n_chunks, dtype=np.int64)
         removed = np.zeros((n_chunks, ns), dtype=np.int64)
