@@ -2,7 +2,8 @@
 
 The structures below mirror the C ones field by field (keep the two in step).  ctypes is
 enough here: a call passes two structure addresses and a few integers (~1-2 us), and it
-releases the GIL for the call's duration, so Python threads run the core in parallel.
+releases the GIL for the call's duration (the core's own helper threads do the parallel
+work; see the C file's header).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ for _name, _res, _args in (
         ("pb_move_chunks", None, [_P, _P, _I64, _I64, _P, _P, _P, _P]),
         ("pb_finish", _I64, [_P, _P, _I64, _I64, _P, _P, _P]),
         ("pb_advance_serial", ctypes.c_int, [_P, _P, _I64, _P, _P]),
+        ("pb_advance_parallel", ctypes.c_int, [_P, _P, _I64, _I64, _I64, _P, _P, _P, _P]),
         ("pb_move_one", ctypes.c_int, [_P, _P, _P, _P]),
         ("pb_wind_at", None, [_P, _P, _I64, _I64, _D, _P]),
         ("pb_step_normals", None, [_P, ctypes.c_uint64, _P, _I64, _P]),

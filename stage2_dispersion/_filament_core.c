@@ -15,16 +15,21 @@
  * plumebench/stage2_dispersion/model.py (the tests compare the two); the random streams
  * are those of counter_rng.py (the tests compare them bit for bit).
  *
- * Threads: the core starts none.  Python threads call pb_move_chunks concurrently (ctypes
- * releases the GIL during a call); each takes chunk numbers from a shared atomic counter,
- * so a thread slowed by other work simply takes fewer chunks.  Waiting threads sleep on a
- * Python lock: nothing spins.
+ * Threads: pb_advance_parallel hands chunks to helper threads of its own (POSIX threads,
+ * started on first use, one fewer than asked for: the calling thread works too).  Every
+ * thread takes chunk numbers from a shared atomic counter, so a thread slowed by other work
+ * simply takes fewer chunks.  Idle helpers sleep on a condition variable: nothing spins.
+ * The whole call runs without the GIL (ctypes releases it), so a Python signal (Ctrl-C)
+ * is handled after the call, never with the state half-moved.
  */
 #include <Python.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
+#include <unistd.h>
 
 #define FREE 0
 #define OBSTACLE 1
@@ -503,13 +508,145 @@ int64_t pb_finish(Model *m, const Steps *st, int64_t total, int64_t n_chunks, co
 }
 
 /* One call on the calling thread: release, move, finish.  *value as pb_release, the live
- * filaments when OK.  scratch: (2 + ns,) int64 zeros. */
+ * filaments when OK.  scratch: (2 + ns,) int64 (zeroed here). */
 int pb_advance_serial(Model *m, Steps *st, int64_t n, int64_t *value, int64_t *scratch) {
     int status = pb_release(m, st, n, value);
     if (status != OK) return status;
+    memset(scratch, 0, (size_t)(2 + m->n_sources) * sizeof(int64_t));
     int64_t total = *value, next = 0;
     pb_move_chunks(m, st, total, 1, &next, scratch, scratch + 1, scratch + 2);
     *value = pb_finish(m, st, total, 1, scratch, scratch + 1, scratch + 2);
+    return OK;
+}
+
+/* ------------------------------------------------------------------ helper threads */
+#define MAX_HELPERS 63
+
+/* One job at a time: the chunks of one call.  Helpers wait for a new generation, work if
+ * their index is below `active`, and the last to finish signals `done`. */
+static struct {
+    pthread_mutex_t call;            /* held for a whole parallel call */
+    pthread_mutex_t mu;
+    pthread_cond_t go, done;
+    pid_t pid;                       /* the process that started the helpers */
+    int started, active, remaining;
+    uint64_t generation;
+    uint64_t start_generation[MAX_HELPERS];  /* the generation each helper was started in */
+    const Model *m;
+    const Steps *st;
+    int64_t total, n_chunks, next;
+    int64_t *ends, *work, *removed;
+} pool = {.call = PTHREAD_MUTEX_INITIALIZER, .mu = PTHREAD_MUTEX_INITIALIZER, .go = PTHREAD_COND_INITIALIZER,
+          .done = PTHREAD_COND_INITIALIZER};
+
+static void *helper_main(void *arg) {
+    const int index = (int)(intptr_t)arg;
+    pthread_mutex_lock(&pool.mu);
+    uint64_t seen = pool.start_generation[index];  /* the job it was started for is newer */
+    for (;;) {
+        while (pool.generation == seen) pthread_cond_wait(&pool.go, &pool.mu);
+        seen = pool.generation;
+        if (index >= pool.active) continue;
+        pthread_mutex_unlock(&pool.mu);
+        pb_move_chunks(pool.m, pool.st, pool.total, pool.n_chunks, &pool.next, pool.ends, pool.work, pool.removed);
+        pthread_mutex_lock(&pool.mu);
+        if (__atomic_sub_fetch(&pool.remaining, 1, __ATOMIC_RELEASE) == 0) pthread_cond_signal(&pool.done);
+    }
+    return NULL;
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+#define CPU_RELAX() __builtin_ia32_pause()
+#elif defined(__aarch64__)
+#define CPU_RELAX() __asm__ __volatile__("yield")
+#else
+#define CPU_RELAX() ((void)0)
+#endif
+
+/* Seconds on the monotonic clock. */
+static double now(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* Wait for the helpers of the current call.  A sleeping thread takes ~40 us to wake on
+ * this kind of virtual machine (measured), so the caller first polls for at most
+ * END_POLL seconds (about one chunk's work): it never polls longer, so a helper that
+ * was descheduled costs at most that much CPU before the caller sleeps. */
+#define END_POLL 50e-6
+static void wait_for_helpers(void) {
+    double until = now() + END_POLL;
+    while (__atomic_load_n(&pool.remaining, __ATOMIC_ACQUIRE) > 0 && now() < until) {
+        for (int k = 0; k < 32; k++) CPU_RELAX();
+    }
+    pthread_mutex_lock(&pool.mu);
+    while (pool.remaining > 0) pthread_cond_wait(&pool.done, &pool.mu);
+    pthread_mutex_unlock(&pool.mu);
+}
+
+/* Start helpers up to `want` (with pool.mu held).  After a fork the child has none of
+ * the parent's threads: it starts its own.  Returns how many are running. */
+static int ensure_helpers(int want) {
+    if (pool.pid != getpid()) {
+        pool.pid = getpid();
+        pool.started = 0;
+    }
+    while (pool.started < want && pool.started < MAX_HELPERS) {
+        pthread_t tid;
+        pthread_attr_t attr;
+        pthread_attr_init(&attr);
+        pthread_attr_setdetachstate(&attr, PTHREAD_CREATE_DETACHED);
+        pool.start_generation[pool.started] = pool.generation;
+        int failed = pthread_create(&tid, &attr, helper_main, (void *)(intptr_t)pool.started);
+        pthread_attr_destroy(&attr);
+        if (failed) break;
+        pool.started++;
+    }
+    return pool.started < want ? pool.started : want;
+}
+
+static void reset_after_fork(void) {
+    /* The child of a fork may inherit these locked by a thread it does not have. */
+    pthread_mutex_init(&pool.call, NULL);
+    pthread_mutex_init(&pool.mu, NULL);
+    pthread_cond_init(&pool.go, NULL);
+    pthread_cond_init(&pool.done, NULL);
+    pool.started = 0;
+    pool.pid = getpid();
+}
+
+static pthread_once_t fork_hook = PTHREAD_ONCE_INIT;
+static void install_fork_hook(void) { pthread_atfork(NULL, NULL, reset_after_fork); }
+
+/* One call with `threads` threads (this one and threads - 1 helpers): release, move the
+ * chunks (n_chunks, scratch as pb_advance_serial's, per chunk: ends, work (n_chunks,),
+ * removed (n_chunks, ns) zeros), finish.  *value as pb_advance_serial.  Another thread
+ * already in a parallel call makes this one run on the calling thread alone (same result). */
+int pb_advance_parallel(Model *m, Steps *st, int64_t n, int64_t threads, int64_t n_chunks, int64_t *value,
+                        int64_t *ends, int64_t *work, int64_t *removed) {
+    int status = pb_release(m, st, n, value);
+    if (status != OK) return status;
+    int64_t total = *value, next = 0;
+    pthread_once(&fork_hook, install_fork_hook);
+    if (threads < 2 || pthread_mutex_trylock(&pool.call) != 0) {
+        pb_move_chunks(m, st, total, n_chunks, &next, ends, work, removed);
+        *value = pb_finish(m, st, total, n_chunks, ends, work, removed);
+        return OK;
+    }
+    pthread_mutex_lock(&pool.mu);
+    int helpers = ensure_helpers((int)(threads - 1));
+    pool.m = m; pool.st = st; pool.total = total; pool.n_chunks = n_chunks; pool.next = 0;
+    pool.ends = ends; pool.work = work; pool.removed = removed;
+    pool.active = helpers;
+    pool.remaining = helpers;
+    pool.generation++;
+    pthread_cond_broadcast(&pool.go);
+    pthread_mutex_unlock(&pool.mu);
+    pb_move_chunks(m, st, total, n_chunks, &pool.next, ends, work, removed);
+    wait_for_helpers();
+    pthread_mutex_unlock(&pool.call);
+    *value = pb_finish(m, st, total, n_chunks, ends, work, removed);
     return OK;
 }
 
@@ -574,7 +711,8 @@ void pb_pack_output(const double *pos, const int64_t *birth_step, const int32_t 
 }
 
 /* ------------------------------------------------------------------ module */
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_filament_core",
-                                    "Stage 2's compiled filament core (called through ctypes).", -1, NULL};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "_filament_core",
+                                    .m_doc = "Stage 2's compiled filament core (called through ctypes).",
+                                    .m_size = -1};
 
 PyMODINIT_FUNC PyInit__filament_core(void) { return PyModule_Create(&module); }

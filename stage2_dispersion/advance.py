@@ -14,9 +14,11 @@ of the call for its filaments: one parallel region per call, no barrier per step
 filaments are released first (serially, cheap) and appended with their birth step; a
 chunk moves each filament from its birth step on.
 
-Threads: the parallel path hands chunks to Python threads that call the core (ctypes
-releases the GIL); they take chunk numbers from a shared atomic counter, so a thread
-slowed by other work takes fewer, and idle threads sleep on a lock (no spinning).
+Threads: the parallel path is one call too: the core wakes its own helper threads (POSIX
+threads, started on first use), every thread takes chunk numbers from a shared atomic
+counter, so a thread slowed by other work takes fewer, and idle helpers sleep on a
+condition variable (no spinning).  The call runs without the GIL, so Ctrl-C is handled
+after it, never with the state half-moved.
 
 Random numbers come from :mod:`.counter_rng` streams addressed by (key, step, filament
 id, axis), drawn inside the loop, so the result is bit-identical whatever the number of
@@ -30,9 +32,7 @@ release serial number, its random stream address).
 from __future__ import annotations
 
 import ctypes
-import threading
 from collections import namedtuple
-from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 
@@ -67,8 +67,8 @@ SHAPE_CODES = {"point": POINT, "sphere": SPHERE, "box": BOX}
 #: Status codes of :meth:`Engine.run`.
 OK, NEED_CAPACITY, NO_RELEASE_POSITION = 0, 1, 2
 MAX_TRIES = 10_000  # release-position attempts per filament (rejection from the shape)
-#: Below this many filament-steps per call the serial path runs: handing chunks to other
-#: threads costs more than they save (~20-40 us per call, measured).
+#: Below this many filament-steps per call the serial path runs: waking the helper threads
+#: costs more than they save (tens of us per call, measured).
 PARALLEL_MIN_WORK = 30_000
 #: Chunks per thread on the parallel path: several, so that a thread slowed by other work
 #: takes fewer and the last chunk leaves the other threads idle only briefly.
@@ -111,23 +111,6 @@ def flow_model(flow: Flow, inv_h: float | None = None) -> tuple[_core.Model, lis
     return m, [vel, flow.occ, flow.blocked, flow.clear, _ZIG_X, _ZIG_RATIO]
 
 
-_pool_lock = threading.Lock()
-_pool: ThreadPoolExecutor | None = None
-_pool_size = 0
-
-
-def _workers(n: int) -> ThreadPoolExecutor:
-    """The shared pool of helper threads, grown to at least ``n``."""
-    global _pool, _pool_size
-    with _pool_lock:
-        if _pool is None or _pool_size < n:
-            if _pool is not None:
-                _pool.shutdown(wait=False)
-            _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="plumebench-stage2")
-            _pool_size = n
-        return _pool
-
-
 class Engine:
     """One run's model for the compiled core: flow, physics, sources, counters and the
     filament arrays (:meth:`bind` after they are reallocated).  The arrays are used in
@@ -159,8 +142,34 @@ class Engine:
         self.model = m
         self.n_sources = ns
         self._value = np.zeros(1, dtype=np.int64)
+        self._scratch = np.zeros(2 + ns, dtype=np.int64)
+        self._model_address = ctypes.addressof(m)
+        self._value_address, self._scratch_address = self._value.ctypes.data, self._scratch.ctypes.data
+        self._per_length: dict = {}  # steps per call -> (Steps struct, its key buffer)
         self._fil: Filaments | None = None
         self.bind(fil)
+
+    def _steps_struct(self, steps: Steps, k: int) -> _core.Steps:
+        """The core's view of ``steps``: a struct and key buffer kept per call length, its
+        frame pointers set again only when the arrays are other objects than last time (a
+        steady wind passes the same ones at every call; ~10 us of numpy per call saved)."""
+        if k not in self._per_length:
+            keys = np.empty(k, dtype=np.uint64)
+            # [struct, its key buffer, the frame arrays given, their int64/float64 copies]
+            self._per_length[k] = [_core.Steps(step_keys=keys.ctypes.data), keys, None, None]
+        entry = self._per_length[k]
+        st, _, given, _ = entry
+        arrays = (steps.frame0, steps.frame1, steps.weight)
+        if given is None or any(a is not b for a, b in zip(arrays, given)):
+            frame0 = np.ascontiguousarray(steps.frame0, dtype=np.int64)
+            frame1 = np.ascontiguousarray(steps.frame1, dtype=np.int64)
+            weight = np.ascontiguousarray(steps.weight, dtype=np.float64)
+            if frame0.shape != (k,) or frame1.shape != (k,) or weight.shape != (k,):
+                raise ValueError(f"steps {steps.step0}..{steps.step1}: need {k} frames and weights")
+            st.frame0, st.frame1, st.weight = frame0.ctypes.data, frame1.ctypes.data, weight.ctypes.data
+            entry[2], entry[3] = arrays, (frame0, frame1, weight)  # both stay alive with the struct
+        st.step0, st.step1 = steps.step0, steps.step1
+        return st
 
     def bind(self, fil: Filaments) -> None:
         """Point the core at (new) filament arrays of one capacity."""
@@ -182,58 +191,16 @@ class Engine:
         ``threads`` > 1 the rows are split into :data:`CHUNKS_PER_THREAD` chunks per thread moved
         in parallel."""
         k = steps.step1 - steps.step0
-        frame0 = np.ascontiguousarray(steps.frame0, dtype=np.int64)
-        frame1 = np.ascontiguousarray(steps.frame1, dtype=np.int64)
-        weight = np.ascontiguousarray(steps.weight, dtype=np.float64)
-        if frame0.shape != (k,) or frame1.shape != (k,) or weight.shape != (k,):
-            raise ValueError(f"steps {steps.step0}..{steps.step1}: need {k} frames and weights")
-        keys = np.empty(k, dtype=np.uint64)
-        st = _core.Steps(steps.step0, steps.step1, frame0.ctypes.data, frame1.ctypes.data, weight.ctypes.data,
-                         keys.ctypes.data)
-        m_addr, st_addr = ctypes.addressof(self.model), ctypes.addressof(st)
+        st = self._steps_struct(steps, k)
+        m_addr, st_addr = self._model_address, ctypes.addressof(st)
         value = self._value
         ns = self.n_sources
         if threads <= 1:
-            scratch = np.zeros(2 + ns, dtype=np.int64)
-            status = _core.lib.pb_advance_serial(m_addr, st_addr, n, value.ctypes.data, scratch.ctypes.data)
+            status = _core.lib.pb_advance_serial(m_addr, st_addr, n, self._value_address, self._scratch_address)
             return status, int(value[0])
-        status = _core.lib.pb_release(m_addr, st_addr, n, value.ctypes.data)
-        if status != OK:
-            return status, int(value[0])
-        total = int(value[0])
         n_chunks = CHUNKS_PER_THREAD * threads
-        counter = np.zeros(1, dtype=np.int64)
         ends, work = np.zeros(n_chunks, dtype=np.int64), np.zeros(n_chunks, dtype=np.int64)
         removed = np.zeros((n_chunks, ns), dtype=np.int64)
-        args = (m_addr, st_addr, total, n_chunks, counter.ctypes.data, ends.ctypes.data, work.ctypes.data,
-                removed.ctypes.data)
-        helpers = [_workers(threads - 1).submit(_core.lib.pb_move_chunks, *args) for _ in range(threads - 1)]
-        # Ctrl-C must not leave the state half-moved: the call is finished (every chunk
-        # moved, the gaps closed) before the interrupt goes on.
-        interrupted = None
-        try:
-            _core.lib.pb_move_chunks(*args)
-        except KeyboardInterrupt as exc:  # raised after the call returned, or before it began:
-            interrupted = exc             # either way this takes the chunks left, if any
-            _core.lib.pb_move_chunks(*args)
-        interrupted = _wait_through_interrupts(helpers) or interrupted
-        alive = _core.lib.pb_finish(m_addr, st_addr, total, n_chunks, ends.ctypes.data, work.ctypes.data,
-                                    removed.ctypes.data)
-        if interrupted is not None:
-            raise interrupted
-        return OK, int(alive)
-
-
-def _wait_through_interrupts(futures) -> KeyboardInterrupt | None:
-    """Wait for every helper thread's call, even through Ctrl-C (returned, for the caller
-    to raise once the call is complete)."""
-    interrupted = None
-    while True:
-        try:
-            wait(futures)
-            break
-        except KeyboardInterrupt as exc:
-            interrupted = exc
-    for f in futures:
-        f.result()
-    return interrupted
+        status = _core.lib.pb_advance_parallel(m_addr, st_addr, n, threads, n_chunks, self._value_address,
+                                               ends.ctypes.data, work.ctypes.data, removed.ctypes.data)
+        return status, int(value[0])

@@ -2,15 +2,17 @@
 leaves a complete state."""
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
 import threading
+import time
 
 import numpy as np
 import pytest
 
-from plumebench.stage2_dispersion import _core, advance
+from plumebench.stage2_dispersion import advance
 from test_stage2_parallel_writer import _busy_simulation
 
 
@@ -36,31 +38,32 @@ def test_a_dispersion_run_loads_no_numba(s2, tmp_path):
 
 
 def test_ctrl_c_during_a_parallel_call_finishes_the_call_first(monkeypatch):
-    # A KeyboardInterrupt raised right after this thread's share of the chunks (where a
-    # SIGINT taken during the C call surfaces) must still let the helper threads finish and
-    # the gaps be closed: the state is the one of an uninterrupted call.
+    # SIGINT arrives while the core moves a big population on 2 threads: Python raises
+    # KeyboardInterrupt only once the call has returned, so the state is the one of an
+    # uninterrupted call (every chunk moved, the gaps closed, the clock written).
     monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
-    ref = _busy_simulation(2)
-    ref.advance_to_step(4)
-    ref.advance(ref.step_index + 3)
-    real = _core.lib.pb_move_chunks
-    calls = []
-
-    def interrupted_once(*args):
-        real(*args)
-        main = threading.current_thread() is threading.main_thread()
-        calls.append(main)
-        if main and calls.count(True) == 1:  # SIGINT reaches only the main thread
-            raise KeyboardInterrupt
-
-    sim = _busy_simulation(2)
-    sim.advance_to_step(4)
-    sim._path_cost = [1.0, 1e-9]  # the parallel path is the faster: it runs
-    sim._path_calls = [2, 2]
-    monkeypatch.setattr(_core.lib, "pb_move_chunks", interrupted_once)
-    with pytest.raises(KeyboardInterrupt):
-        sim.advance(sim.step_index + 3)
-    assert True in calls and False in calls  # the parallel path ran, with a helper thread
-    a, b = ref.get_state(), sim.get_state()
-    for key in a:
-        assert np.array_equal(a[key], b[key]), key
+    states, call_seconds = [], 0.0
+    for interrupt in (False, True):
+        sim = _busy_simulation(2)
+        sim._ensure_capacity(2_000_000)
+        sim.advance_to_step(5)
+        sim._path_cost = [1.0, 1e-9]  # the parallel path is the faster: it runs
+        sim._path_calls = [2, 2]
+        sim.source_table.rate[:] *= 40  # a long call: ~10^6 filament-steps to move
+        if interrupt:
+            # the signal lands well inside the call (a tenth of its uninterrupted length)
+            timer = threading.Timer(call_seconds / 10, os.kill, (os.getpid(), signal.SIGINT))
+            timer.start()
+            with pytest.raises(KeyboardInterrupt):
+                sim.advance(sim.step_index + 5)
+                time.sleep(5)  # only if the call had ended before the signal
+            timer.join()
+        else:
+            t0 = time.perf_counter()
+            sim.advance(sim.step_index + 5)
+            call_seconds = time.perf_counter() - t0
+            assert call_seconds > 0.02
+        states.append(sim.get_state())
+    assert states[0]["step_index"] == states[1]["step_index"] == 10
+    for key in states[0]:
+        assert np.array_equal(states[0][key], states[1][key]), key
