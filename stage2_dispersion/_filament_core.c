@@ -18,7 +18,8 @@
  * Threads: pb_advance_parallel hands chunks to helper threads of its own (POSIX threads,
  * started on first use, one fewer than asked for: the calling thread works too).  Every
  * thread takes chunk numbers from a shared atomic counter, so a thread slowed by other work
- * simply takes fewer chunks.  Idle helpers sleep on a condition variable: nothing spins.
+ * simply takes fewer chunks.  Idle helpers sleep on a condition variable; the only polls
+ * are bounded (HELPER_POLL, END_POLL: at most 150 us per call), never a spin-wait.
  * The whole call runs without the GIL (ctypes releases it), so a Python signal (Ctrl-C)
  * is handled after the call, never with the state half-moved.
  */
@@ -539,11 +540,34 @@ static struct {
 } pool = {.call = PTHREAD_MUTEX_INITIALIZER, .mu = PTHREAD_MUTEX_INITIALIZER, .go = PTHREAD_COND_INITIALIZER,
           .done = PTHREAD_COND_INITIALIZER};
 
+#if defined(__x86_64__) || defined(__i386__)
+#define CPU_RELAX() __builtin_ia32_pause()
+#elif defined(__aarch64__)
+#define CPU_RELAX() __asm__ __volatile__("yield")
+#else
+#define CPU_RELAX() ((void)0)
+#endif
+
+static double now(void);
+/* A helper that finished a call polls this long [s] for the next one before it sleeps:
+ * waking a sleeping thread takes ~40-90 us on this kind of virtual machine (measured), and
+ * calls follow each other within a few us when no snapshot is written.  Bounded, so an
+ * idle or descheduled run costs at most this much CPU per call (measured: 2 threads
+ * 1.39-1.59x faster than 1 without the poll, 1.55-1.84x with it, interleaved in one
+ * process). */
+#define HELPER_POLL 100e-6
 static void *helper_main(void *arg) {
     const int index = (int)(intptr_t)arg;
     pthread_mutex_lock(&pool.mu);
     uint64_t seen = pool.start_generation[index];  /* the job it was started for is newer */
     for (;;) {
+        if (pool.generation == seen) {  /* poll a moment for the next call, then sleep */
+            pthread_mutex_unlock(&pool.mu);
+            double until = now() + HELPER_POLL;
+            while (__atomic_load_n(&pool.generation, __ATOMIC_ACQUIRE) == seen && now() < until)
+                for (int k = 0; k < 32; k++) CPU_RELAX();
+            pthread_mutex_lock(&pool.mu);
+        }
         while (pool.generation == seen) pthread_cond_wait(&pool.go, &pool.mu);
         seen = pool.generation;
         if (index >= pool.active) continue;
@@ -555,13 +579,6 @@ static void *helper_main(void *arg) {
     return NULL;
 }
 
-#if defined(__x86_64__) || defined(__i386__)
-#define CPU_RELAX() __builtin_ia32_pause()
-#elif defined(__aarch64__)
-#define CPU_RELAX() __asm__ __volatile__("yield")
-#else
-#define CPU_RELAX() ((void)0)
-#endif
 
 /* Seconds on the monotonic clock. */
 static double now(void) {
@@ -640,7 +657,7 @@ int pb_advance_parallel(Model *m, Steps *st, int64_t n, int64_t threads, int64_t
     pool.ends = ends; pool.work = work; pool.removed = removed;
     pool.active = helpers;
     pool.remaining = helpers;
-    pool.generation++;
+    __atomic_add_fetch(&pool.generation, 1, __ATOMIC_RELEASE);
     pthread_cond_broadcast(&pool.go);
     pthread_mutex_unlock(&pool.mu);
     pb_move_chunks(m, st, total, n_chunks, &pool.next, ends, work, removed);

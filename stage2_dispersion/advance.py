@@ -17,7 +17,7 @@ chunk moves each filament from its birth step on.
 Threads: the parallel path is one call too: the core wakes its own helper threads (POSIX
 threads, started on first use), every thread takes chunk numbers from a shared atomic
 counter, so a thread slowed by other work takes fewer, and idle helpers sleep on a
-condition variable (no spinning).  The call runs without the GIL, so Ctrl-C is handled
+condition variable (after polling at most 100 us for the next call).  The call runs without the GIL, so Ctrl-C is handled
 after it, never with the state half-moved.
 
 Random numbers come from :mod:`.counter_rng` streams addressed by (key, step, filament
