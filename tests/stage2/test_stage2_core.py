@@ -67,3 +67,31 @@ def test_ctrl_c_during_a_parallel_call_finishes_the_call_first(monkeypatch):
     assert states[0]["step_index"] == states[1]["step_index"] == 10
     for key in states[0]:
         assert np.array_equal(states[0][key], states[1][key]), key
+
+
+def _parallel_state_in_child(queue):
+    advance.PARALLEL_MIN_WORK = 0
+    sim = _busy_simulation(2)
+    sim._path_cost, sim._path_calls = [1.0, 1e-9], [2, 2]  # parallel from the start
+    sim.advance_to_step(10)
+    queue.put(sim.get_state())
+
+
+def test_a_forked_child_starts_its_own_helper_threads(monkeypatch):
+    # After a fork the child has none of the parent's helper threads (the study's process
+    # pool forks): its first parallel call must start new ones, not wait for the parent's.
+    import multiprocessing
+
+    monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
+    parent = _busy_simulation(2)
+    parent._path_cost, parent._path_calls = [1.0, 1e-9], [2, 2]
+    parent.advance_to_step(10)  # the parent's helpers are running now
+    queue = multiprocessing.get_context("fork").Queue()
+    child = multiprocessing.get_context("fork").Process(target=_parallel_state_in_child, args=(queue,))
+    child.start()
+    state = queue.get(timeout=120)
+    child.join(timeout=60)
+    assert child.exitcode == 0
+    ref = parent.get_state()
+    for key in ref:
+        assert np.array_equal(ref[key], state[key]), key
