@@ -31,7 +31,8 @@ def test_a_dispersion_run_loads_no_numba(s2, tmp_path):
         run_dispersion({str(wind)!r}, scen, {str(tmp_path / 'plume.h5')!r}, progress=False, threads=2)
         print("numba" in sys.modules)
     """)
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    # cwd outside the checkout: its plumebench/ folder must not shadow the installed package
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.split()[-1] == "False"
     assert (tmp_path / "plume.h5").exists()
