@@ -11,6 +11,9 @@ exclude_docs: |
   *.py
   *.jsonl
   study/*/summary.md
+# The sweep pages are reached from the study report's links, not from the nav.
+not_in_nav: |
+  study/sweeps/
 markdown_extensions:
   - toc:
       permalink: true
