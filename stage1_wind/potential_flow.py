@@ -36,7 +36,7 @@ import scipy.sparse as sp
 from scipy import ndimage
 from scipy.sparse.linalg import LinearOperator, cg, splu
 
-from plumebench.errors import PlumebenchError
+from plumebench.errors import ConfigError, PlumebenchError
 from plumebench.formats.grid import INLET, OBSTACLE, OUTLET
 
 _SIX = ndimage.generate_binary_structure(3, 1)
@@ -90,6 +90,20 @@ class FaceVelocities:
 
     def axis(self, a: int) -> np.ndarray:
         return (self.x, self.y, self.z)[a]
+
+
+def require_inlet_and_outlet(occupancy: np.ndarray, where: str, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The inlet and outlet masks of ``occupancy``, or a one-line :class:`ConfigError`
+    (``where``: ``what``: ...) when there is no inlet cell or no outlet cell: a wind made
+    from inflows (the potential flow, the CFD case) needs both."""
+    inlet, outlet = occupancy == INLET, occupancy == OUTLET
+    if not inlet.any():
+        raise ConfigError(f"{where}: {what} needs inlet cells, but the environment has none "
+                          f"(label a door or model as inlet)")
+    if not outlet.any():
+        raise ConfigError(f"{where}: {what}: the environment has inlet cells but no outlet cells, so the "
+                          f"air has nowhere to go (add an outlet door or open face)")
+    return inlet, outlet
 
 
 def _boundary_face_masks(region: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -200,14 +214,7 @@ def solve_potential_flow(occupancy: np.ndarray, cell_size: float, inlet_speed: f
     h = float(cell_size)
     shape = occ.shape
     solid = occ == OBSTACLE
-    inlet = occ == INLET
-    outlet = occ == OUTLET
-    if not inlet.any():
-        raise PlumebenchError(f"{where}: steady wind needs inlet cells, but the environment has none "
-                              f"(label a door or model as inlet)")
-    if not outlet.any():
-        raise PlumebenchError(f"{where}: steady wind: the environment has inlet cells but no outlet "
-                              f"cells, so the air has nowhere to go (add an outlet door or open face)")
+    inlet, outlet = require_inlet_and_outlet(occ, where, "steady wind")
 
     # Outlet regions: phi = 0 on their opening boundary faces; without such faces -> sink cells.
     open_cells = ~solid

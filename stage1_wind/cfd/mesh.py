@@ -26,11 +26,11 @@ import numpy as np
 from scipy import ndimage
 
 from plumebench.errors import ConfigError, PlumebenchError
-from plumebench.formats.grid import INLET, OBSTACLE, OUTLET, Grid
+from plumebench.formats.grid import OBSTACLE, Grid
 
 from .foamfile import write_cell_set, write_dict
 from .tools import run_tool
-from ..potential_flow import _boundary_face_masks, _filter_inward
+from ..potential_flow import _boundary_face_masks, _filter_inward, require_inlet_and_outlet
 
 _SIX = ndimage.generate_binary_structure(3, 1)
 DEFAULT_MAX_CFD_CELLS = 3_000_000
@@ -145,13 +145,7 @@ def plan_mesh(grid: Grid, occupancy: np.ndarray, where: str = "wind",
     occ = np.asarray(occupancy)
     h = grid.cell_size
     open_cells = occ != OBSTACLE
-    inlet, outlet = occ == INLET, occ == OUTLET
-    if not inlet.any():
-        raise ConfigError(f"{where}: cfd wind needs inlet cells, but the environment has none "
-                          f"(label a door or model as inlet)")
-    if not outlet.any():
-        raise ConfigError(f"{where}: cfd wind: the environment has an inlet but no outlet, so the air has "
-                          f"nowhere to go (add an outlet door or open face)")
+    inlet, outlet = require_inlet_and_outlet(occ, where, "cfd wind")
     comp, _ = ndimage.label(open_cells, structure=_SIX)
     out_faces = _filter_inward(_boundary_face_masks(outlet), outlet, open_cells)
     outlets = _opening("outlets", out_faces, h)
