@@ -50,7 +50,7 @@ def test_ctrl_c_during_a_parallel_call_finishes_the_call_first(monkeypatch):
         sim.advance_to_step(5)
         sim._path_cost = [1.0, 1e-9]  # the parallel path is the faster: it runs
         sim._path_calls = [2, 2]
-        sim.source_table.rate[:] *= 40  # a long call: ~10^6 filament-steps to move
+        sim.source_table.rate[:] *= 200  # a long call: ~3 million filament-steps to move
         if interrupt:
             # the signal lands well inside the call (a tenth of its uninterrupted length)
             timer = threading.Timer(call_seconds / 10, os.kill, (os.getpid(), signal.SIGINT))
@@ -63,7 +63,7 @@ def test_ctrl_c_during_a_parallel_call_finishes_the_call_first(monkeypatch):
             t0 = time.perf_counter()
             sim.advance(sim.step_index + 5)
             call_seconds = time.perf_counter() - t0
-            assert call_seconds > 0.02
+            assert call_seconds > 0.02, call_seconds  # measured 0.14 s
         states.append(sim.get_state())
     assert states[0]["step_index"] == states[1]["step_index"] == 10
     for key in states[0]:
