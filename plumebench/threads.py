@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+from plumebench.errors import ConfigError
+
 
 def default_threads() -> int:
     """Threads a compiled loop uses when none is asked for: ``NUMBA_NUM_THREADS`` if set
@@ -14,9 +16,9 @@ def default_threads() -> int:
         try:
             n = int(value)
         except ValueError:
-            raise ValueError(f"NUMBA_NUM_THREADS: not a whole number: {value!r}") from None
+            raise ConfigError(f"NUMBA_NUM_THREADS: not a whole number: {value!r}") from None
         if n < 1:
-            raise ValueError(f"NUMBA_NUM_THREADS: must be >= 1, got {n}")
+            raise ConfigError(f"NUMBA_NUM_THREADS: must be >= 1, got {n}")
         return n
     try:
         return max(1, len(os.sched_getaffinity(0)))
