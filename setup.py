@@ -10,5 +10,8 @@ from setuptools import Extension, setup
 flags = [] if sys.platform == "win32" else ["-O3", "-std=gnu11", "-ffp-contract=off", "-fno-math-errno",
                                              "-fno-trapping-math"]
 
+# optional: where it cannot be built (no C compiler, no POSIX threads) the rest of the
+# package still installs, and stage 2 says at its first use that its core is missing.
 setup(ext_modules=[Extension("plumebench.stage2_dispersion._filament_core",
-                             sources=["stage2_dispersion/_filament_core.c"], extra_compile_args=flags)])
+                             sources=["stage2_dispersion/_filament_core.c"], extra_compile_args=flags,
+                             optional=True)])

@@ -15,8 +15,10 @@ import numpy as np
 try:
     from . import _filament_core
 except ImportError as exc:  # a source checkout whose extension was never built
-    raise ImportError("plumebench's compiled stage 2 core (_filament_core) is not built: reinstall with "
-                      "`pip install -e .` (needs a C compiler)") from exc
+    raise ImportError("plumebench's compiled stage 2 core (_filament_core) is not built: install a C compiler "
+                      "and the Python headers (Debian/Ubuntu: build-essential python3-dev), then reinstall "
+                      "plumebench (`pip install .`, or `pip install -e .` in a checkout); the C core needs "
+                      "POSIX threads (Linux, macOS)") from exc
 
 _P, _I64, _D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
 
