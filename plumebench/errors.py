@@ -30,3 +30,8 @@ class ConfigError(PlumebenchError):
 
 class FileFormatError(PlumebenchError):
     """A file is missing, truncated, foreign or of an unsupported format version."""
+
+
+class MissingPartError(PlumebenchError, ImportError):
+    """A compiled part of plumebench was not built at install time (stage 2's C core
+    without a C compiler): an ImportError too, so ``except ImportError`` still sees it."""

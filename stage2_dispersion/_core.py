@@ -12,13 +12,15 @@ import ctypes
 
 import numpy as np
 
+from plumebench.errors import MissingPartError
+
 try:
     from . import _filament_core
-except ImportError as exc:  # a source checkout whose extension was never built
-    raise ImportError("plumebench's compiled stage 2 core (_filament_core) is not built: install a C compiler "
-                      "and the Python headers (Debian/Ubuntu: build-essential python3-dev), then reinstall "
-                      "plumebench (`pip install .`, or `pip install -e .` in a checkout); the C core needs "
-                      "POSIX threads (Linux, macOS)") from exc
+except ImportError as exc:  # installed without a C compiler, or a checkout never built
+    raise MissingPartError("plumebench's compiled stage 2 core (_filament_core) is not built: install a C "
+                           "compiler and the Python headers (Debian/Ubuntu: build-essential python3-dev), then "
+                           "reinstall plumebench (`pip install .`, or `pip install -e .` in a checkout); the C "
+                           "core needs POSIX threads (Linux, macOS)") from exc
 
 _P, _I64, _D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
 

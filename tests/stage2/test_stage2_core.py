@@ -96,3 +96,25 @@ def test_a_forked_child_starts_its_own_helper_threads(monkeypatch):
     ref = parent.get_state()
     for key in ref:
         assert np.array_equal(ref[key], state[key]), key
+
+
+def test_without_the_compiled_core_the_cli_says_what_is_missing(tmp_path):
+    # Installed without a C compiler (the extension is optional), stage 2 must fail at its
+    # first use with one line naming the fix and exit code 2, not a traceback.
+    code = textwrap.dedent("""
+        import sys
+        class NoCore:  # the extension module cannot be found, as when it was not built
+            def find_spec(self, name, path=None, target=None):
+                if name == "plumebench.stage2_dispersion._filament_core":
+                    raise ImportError("no module named _filament_core")
+        sys.meta_path.insert(0, NoCore())
+        from plumebench.cli import main
+        main(sys.argv[1:])
+    """)
+    res = subprocess.run([sys.executable, "-c", code, "disperse", str(tmp_path / "wind.h5"), "exp3_central_obstacle",
+                          "-o", str(tmp_path / "plume.h5"), "--quiet"], capture_output=True, text=True,
+                         timeout=300, cwd=str(tmp_path))
+    assert res.returncode == 2, res.stderr[-2000:]
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "C compiler" in err[0] and "Traceback" not in res.stderr
+    assert not (tmp_path / "plume.h5").exists()
