@@ -155,6 +155,18 @@ def side_by_side_slowdown(args) -> tuple[float, float]:
     return sorted(ratios)[len(ratios) // 2], sorted(alone)[len(alone) // 2]
 
 
+def speed_probe() -> float:
+    """Seconds of a fixed CPU-bound loop (best of 3): printed at the start and the end, it
+    shows whether the machine's vCPUs changed speed during the benchmark (on this project's
+    virtual machine they do, by up to 2x), which the load average does not show."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        sum(i * i for i in range(1_000_000))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def median_run(rate, write, threads, args) -> dict:
     runs = [measure(rate, write, threads, args) for _ in range(args.repeat)]
     best = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
@@ -182,6 +194,8 @@ def main() -> None:
     print(f"reference case: {args.duration:g} s at dt 0.1 s, snapshots every 0.5 s, compression "
           f"{args.compression}; {os.cpu_count()} CPUs; median of {args.repeat} fresh processes per row; "
           f"load average at start {os.getloadavg()[0]:.2f}")
+    probe_start = speed_probe()
+    print(f"speed probe (fixed Python loop, best of 3): {probe_start * 1e3:.1f} ms")
     measure(1000.0, True, 1, argparse.Namespace(compression=args.compression, duration=1.0))  # fill the cache
     rows = []  # (label, result, target text, passed)
 
@@ -231,7 +245,9 @@ def main() -> None:
     print("ns/fs = wall time of the whole run / filament-steps (release, update, output, writing); cpu ns = the\n"
           "process's CPU time (all its threads) / filament-steps: on a busy machine the steadier figure;\n"
           "load = the 1-minute load average when the row finished (other processes, CPU hogs included)")
-    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
+    probe_end = speed_probe()
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}; speed probe {probe_end * 1e3:.1f} ms "
+          f"({probe_end / probe_start:.2f} x the start's: other than ~1 means the vCPUs changed speed)")
 
 
 if __name__ == "__main__":
