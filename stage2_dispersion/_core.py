@@ -48,9 +48,6 @@ class Steps(ctypes.Structure):
 
 lib = ctypes.CDLL(_filament_core.__file__)
 for _name, _res, _args in (
-        ("pb_release", ctypes.c_int, [_P, _P, _I64, _P]),
-        ("pb_move_chunks", None, [_P, _P, _I64, _I64, _P, _P, _P, _P]),
-        ("pb_finish", _I64, [_P, _P, _I64, _I64, _P, _P, _P]),
         ("pb_advance_serial", ctypes.c_int, [_P, _P, _I64, _P, _P]),
         ("pb_advance_parallel", ctypes.c_int, [_P, _P, _I64, _I64, _I64, _P, _P, _P, _P]),
         ("pb_move_one", ctypes.c_int, [_P, _P, _P, _P]),

@@ -30,7 +30,6 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
-#include <unistd.h>
 
 #define FREE 0
 #define OBSTACLE 1
@@ -411,7 +410,7 @@ static int release(Model *m, const Steps *st, int64_t n, int commit, int64_t *va
 
 /* Release (count, check capacity, commit) and fill the step keys.  *value: the row count
  * (OK), the rows needed (NEED_CAPACITY) or the source (NO_RELEASE_POSITION). */
-int pb_release(Model *m, Steps *st, int64_t n, int64_t *value) {
+static int pb_release(Model *m, Steps *st, int64_t n, int64_t *value) {
     int64_t total;
     release(m, st, n, 0, &total);
     if (total > m->cap) { *value = total; return NEED_CAPACITY; }
@@ -474,7 +473,7 @@ static void move_rows(const Model *shared, const Steps *st, int64_t lo, int64_t 
  * Chunk c holds rows [c total / n_chunks, (c + 1) total / n_chunks); ends, work (n_chunks,)
  * and removed (n_chunks, ns) get its results.  Any thread may take any chunk: every draw
  * is addressed by the filament's uid, so the result does not depend on it. */
-void pb_move_chunks(const Model *m, const Steps *st, int64_t total, int64_t n_chunks, int64_t *next_chunk,
+static void pb_move_chunks(const Model *m, const Steps *st, int64_t total, int64_t n_chunks, int64_t *next_chunk,
                     int64_t *ends, int64_t *work, int64_t *removed) {
     for (;;) {
         int64_t c = __atomic_fetch_add(next_chunk, 1, __ATOMIC_RELAXED);
@@ -486,7 +485,7 @@ void pb_move_chunks(const Model *m, const Steps *st, int64_t total, int64_t n_ch
 
 /* Close the gaps between chunks (in release order), add up the counts, write the clock.
  * Returns the live filaments. */
-int64_t pb_finish(Model *m, const Steps *st, int64_t total, int64_t n_chunks, const int64_t *ends,
+static int64_t pb_finish(Model *m, const Steps *st, int64_t total, int64_t n_chunks, const int64_t *ends,
                   const int64_t *work, const int64_t *removed) {
     int64_t alive = ends[0];
     for (int64_t c = 1; c < n_chunks; c++) {
@@ -529,7 +528,6 @@ static struct {
     pthread_mutex_t call;            /* held for a whole parallel call */
     pthread_mutex_t mu;
     pthread_cond_t go, done;
-    pid_t pid;                       /* the process that started the helpers */
     int started, active, remaining;
     uint64_t generation;
     uint64_t start_generation[MAX_HELPERS];  /* the generation each helper was started in */
@@ -602,13 +600,10 @@ static void wait_for_helpers(void) {
     pthread_mutex_unlock(&pool.mu);
 }
 
-/* Start helpers up to `want` (with pool.mu held).  After a fork the child has none of
- * the parent's threads: it starts its own.  Returns how many are running. */
+/* Start helpers up to `want` (with pool.mu held).  Returns how many are running.  (After
+ * a fork the child has none of the parent's threads: reset_after_fork sets started to 0,
+ * so its first parallel call starts its own.) */
 static int ensure_helpers(int want) {
-    if (pool.pid != getpid()) {
-        pool.pid = getpid();
-        pool.started = 0;
-    }
     while (pool.started < want && pool.started < MAX_HELPERS) {
         pthread_t tid;
         pthread_attr_t attr;
@@ -630,7 +625,6 @@ static void reset_after_fork(void) {
     pthread_cond_init(&pool.go, NULL);
     pthread_cond_init(&pool.done, NULL);
     pool.started = 0;
-    pool.pid = getpid();
 }
 
 static pthread_once_t fork_hook = PTHREAD_ONCE_INIT;

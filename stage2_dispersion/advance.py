@@ -145,7 +145,7 @@ class Engine:
         self._scratch = np.zeros(2 + ns, dtype=np.int64)
         self._model_address = ctypes.addressof(m)
         self._value_address, self._scratch_address = self._value.ctypes.data, self._scratch.ctypes.data
-        self._per_length: dict = {}  # steps per call -> (Steps struct, its key buffer)
+        self._per_length: dict = {}  # steps per call -> see _steps_struct
         self._fil: Filaments | None = None
         self.bind(fil)
 

@@ -127,8 +127,7 @@ class Simulation:
         self.source_gas = np.array([self.gases.index(s.gas) for s in self.sources], dtype=np.int64)
         if threads is not None and threads < 1:
             raise ConfigError(f"{pre}threads: must be >= 1, got {threads}")
-        self.threads = threads
-        self._threads = threads or default_threads()
+        self.threads = threads or default_threads()
         # Every random draw comes from counter-based streams (:mod:`.counter_rng`) whose
         # keys are drawn from the run's seeded numpy Generator.
         self.stream_keys = keys_from_generator(np.random.Generator(np.random.PCG64(self.seed)))
@@ -260,7 +259,7 @@ class Simulation:
         if step1 <= step0:
             return
         steps = self._steps(step0, step1)
-        threads = self._threads
+        threads = self.threads
         while True:
             n = self.n_live
             work = n * (step1 - step0)

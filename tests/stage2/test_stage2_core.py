@@ -16,6 +16,11 @@ from plumebench.stage2_dispersion import advance
 from test_stage2_parallel_writer import _busy_simulation
 
 
+def _force_parallel(sim):
+    """Measured costs that make the run-time path choice take the parallel path."""
+    sim._path_cost, sim._path_calls = [1.0, 1e-9], [2, 2]
+
+
 def test_a_dispersion_run_loads_no_numba(s2, tmp_path):
     # numba's runtime is ~150 MB of every process that runs a kernel; stage 2 runs on its
     # C core, so a run without concentration grids must not import it.
@@ -48,8 +53,7 @@ def test_ctrl_c_during_a_parallel_call_finishes_the_call_first(monkeypatch):
         sim = _busy_simulation(2)
         sim._ensure_capacity(2_000_000)
         sim.advance_to_step(5)
-        sim._path_cost = [1.0, 1e-9]  # the parallel path is the faster: it runs
-        sim._path_calls = [2, 2]
+        _force_parallel(sim)
         sim.source_table.rate[:] *= 200  # a long call: ~3 million filament-steps to move
         if interrupt:
             # the signal lands well inside the call (a tenth of its uninterrupted length)
@@ -73,7 +77,7 @@ def test_ctrl_c_during_a_parallel_call_finishes_the_call_first(monkeypatch):
 def _parallel_state_in_child(queue):
     advance.PARALLEL_MIN_WORK = 0
     sim = _busy_simulation(2)
-    sim._path_cost, sim._path_calls = [1.0, 1e-9], [2, 2]  # parallel from the start
+    _force_parallel(sim)
     sim.advance_to_step(10)
     queue.put(sim.get_state())
 
@@ -85,7 +89,7 @@ def test_a_forked_child_starts_its_own_helper_threads(monkeypatch):
 
     monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
     parent = _busy_simulation(2)
-    parent._path_cost, parent._path_calls = [1.0, 1e-9], [2, 2]
+    _force_parallel(parent)
     parent.advance_to_step(10)  # the parent's helpers are running now
     queue = multiprocessing.get_context("fork").Queue()
     child = multiprocessing.get_context("fork").Process(target=_parallel_state_in_child, args=(queue,))
