@@ -54,6 +54,7 @@ for _name, _res, _args in (
         ("pb_wind_at", None, [_P, _P, _I64, _I64, _D, _P]),
         ("pb_step_normals", None, [_P, ctypes.c_uint64, _P, _I64, _P]),
         ("pb_poisson_count", _I64, [ctypes.c_uint64, _D]),
+        ("pb_set_simd", ctypes.c_int, [ctypes.c_int]),
         ("pb_pack_output", None, [_P, _P, _P, _I64, _I64, _D, _P, _D, _P, _D, _I64, _P])):
     _fn = getattr(lib, _name)
     _fn.restype, _fn.argtypes = _res, _args

@@ -421,52 +421,399 @@ static int pb_release(Model *m, Steps *st, int64_t n, int64_t *value) {
 }
 
 /* ------------------------------------------------------------------ the update */
-/* Move rows lo:hi through the call's steps (each from its birth step on); survivors are
- * compacted to lo:end in order, removals counted per source in removed (ns,). */
-static void move_rows(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
-                      int64_t *work_out, int64_t *removed) {
+/* One filament (centre p, source s, birth step born, uid me) through the call's steps
+ * from its birth step on; p is updated.  Returns MOVED or REMOVED; *work counts its
+ * filament-steps (the step it is removed in included). */
+static inline int move_filament(const Model *m, const Steps *st, double *p, int32_t s, int64_t born, uint64_t me,
+                                int64_t *work) {
+    const double dt = m->dt, walk_std = m->walk_std;
+    const double bc = m->buoy_coef[s], sg0 = m->sigma0[s], c0 = m->c0[s];
+    for (int64_t step = born > st->step0 ? born : st->step0; step < st->step1; step++) {
+        int64_t j = step - st->step0;
+        *work += 1;
+        double g[3], u[3];
+        cell_coords(m, p, g);
+        wind_at_cell(m, g, st->frame0[j], st->frame1[j], st->weight[j], u);
+        if (bc != 0.0) {  /* GADEN's law, from the filament's centre concentration */
+            double sig2 = sg0 * sg0 + m->gamma * ((double)(step - born) * dt);
+            u[2] += bc * c0 * (sg0 * sg0 * sg0) / (sig2 * sqrt(sig2));
+        }
+        double r[3] = {0.0, 0.0, 0.0};
+        if (walk_std > 0.0) {
+            step_normals(m, st->step_keys[j], me, r);
+            r[0] *= walk_std; r[1] *= walk_std; r[2] *= walk_std;
+        }
+        if (move(m, p, g, u[0] * dt, u[1] * dt, u[2] * dt, r[0], r[1], r[2]) == REMOVED) return REMOVED;
+    }
+    return MOVED;
+}
+
+/* Row i's result: a survivor goes to row *alive (compaction in place, keeping release
+ * order; *alive <= i, so no unread row is overwritten), a removal is counted. */
+static inline void keep_or_count(const Model *m, int64_t i, const double *p, int status, int64_t *alive,
+                                 int64_t *removed) {
+    if (status == REMOVED) { removed[m->src[i]] += 1; return; }
+    int64_t a = *alive;
+    m->pos[3 * a] = p[0]; m->pos[3 * a + 1] = p[1]; m->pos[3 * a + 2] = p[2];
+    if (a != i) {
+        m->birth_step[a] = m->birth_step[i];
+        m->src[a] = m->src[i];
+        m->uid[a] = m->uid[i];
+    }
+    *alive = a + 1;
+}
+
+/* Move rows lo:hi through the call's steps (each from its birth step on), one filament
+ * at a time; survivors are compacted to lo:end in order, removals counted per source in
+ * removed (ns,). */
+static void move_rows_scalar(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
+                             int64_t *work_out, int64_t *removed) {
     /* A private copy: stores into the filament arrays cannot alias it, so the compiler
      * keeps the grid constants in registers instead of reloading them after each store. */
     const Model local = *shared;
     const Model *m = &local;
     int64_t alive = lo, work = 0;
-    const double dt = m->dt, walk_std = m->walk_std;
     for (int64_t i = lo; i < hi; i++) {
         double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
-        int32_t s = m->src[i];
-        int64_t born = m->birth_step[i];
-        uint64_t me = (uint64_t)m->uid[i];
-        int status = MOVED;
-        const double bc = m->buoy_coef[s], sg0 = m->sigma0[s], c0 = m->c0[s];
-        for (int64_t step = born > st->step0 ? born : st->step0; step < st->step1; step++) {
-            int64_t j = step - st->step0;
-            work++;
-            double g[3], u[3];
-            cell_coords(m, p, g);
-            wind_at_cell(m, g, st->frame0[j], st->frame1[j], st->weight[j], u);
-            if (bc != 0.0) {  /* GADEN's law, from the filament's centre concentration */
-                double sig2 = sg0 * sg0 + m->gamma * ((double)(step - born) * dt);
-                u[2] += bc * c0 * (sg0 * sg0 * sg0) / (sig2 * sqrt(sig2));
-            }
-            double r[3] = {0.0, 0.0, 0.0};
-            if (walk_std > 0.0) {
-                step_normals(m, st->step_keys[j], me, r);
-                r[0] *= walk_std; r[1] *= walk_std; r[2] *= walk_std;
-            }
-            status = move(m, p, g, u[0] * dt, u[1] * dt, u[2] * dt, r[0], r[1], r[2]);
-            if (status == REMOVED) break;
-        }
-        if (status == REMOVED) { removed[s] += 1; continue; }
-        m->pos[3 * alive] = p[0]; m->pos[3 * alive + 1] = p[1]; m->pos[3 * alive + 2] = p[2];
-        if (alive != i) {  /* compact in place, keeping release order */
-            m->birth_step[alive] = born;
-            m->src[alive] = s;
-            m->uid[alive] = m->uid[i];
-        }
-        alive++;
+        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], &work);
+        keep_or_count(m, i, p, status, &alive, removed);
     }
     *end = alive;
     *work_out = work;
+}
+
+/* ------------------------------------------------------------------ the update, 8 at a time */
+/* On CPUs with AVX-512 (F, DQ, VL) eight filaments move through each step together, one
+ * per lane: every lane does the very IEEE operations of move_filament in the same order
+ * (no fused multiply-adds: -ffp-contract=off; floor and truncation by roundscale, exact),
+ * and whatever leaves the common path - a normal outside its ziggurat rectangle, a move
+ * that is not inside its cell's clear block - is finished by the scalar code of that very
+ * lane.  So both paths give the same bits (the tests compare them), and the scalar path
+ * stays the statement of the update.  PLUMEBENCH_SIMD=0 in the environment, or
+ * pb_set_simd(0), turns the vector path off.
+ *
+ * Shape (each step measured on the reference case, 1 thread, interleaved in one process):
+ * 8 lanes alone were 1.4x faster than scalar; a block of 64 rows taking each step
+ * together, so that the CPU overlaps eight independent lane groups instead of waiting on
+ * one group's gathers, gained 10 %; leaving the rare normals (~2.8 % of them, with exp
+ * calls) and the slow moves to lists worked through after each vector pass, so that their
+ * unpredictable branches no longer discard vector work in flight, another 9 %: ~1.9x in
+ * all.  A corner's x and y are one 64-bit gather (4 % over three 32-bit ones). */
+#if (defined(__x86_64__) || defined(__i386__)) && defined(__GNUC__) && !defined(__clang__)
+#define PB_HAVE_SIMD 1
+#include <immintrin.h>
+
+static int simd_wanted = -1;  /* -1: not decided yet; 0: off; 1: on (the CPU has it) */
+
+static int simd_supported(void) {
+    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq")
+           && __builtin_cpu_supports("avx512vl");
+}
+
+/* Turn the vector path on (1) or off (0), or ask (-1); returns whether it is on. */
+int pb_set_simd(int want) {
+    if (want >= 0) simd_wanted = want && simd_supported();
+    if (simd_wanted < 0) {
+        const char *env = getenv("PLUMEBENCH_SIMD");
+        simd_wanted = (env == NULL || strcmp(env, "0") != 0) && simd_supported();
+    }
+    return simd_wanted;
+}
+
+/* The vector path covers trilinear wind on grids whose cell indices fit in 32 bits. */
+static inline int simd_usable(const Model *m) {
+    return pb_set_simd(-1) && m->trilinear && m->nx * m->ny * m->nz * 4 < (int64_t)INT32_MAX;
+}
+
+#define SIMD __attribute__((target("avx512f,avx512dq,avx512vl,avx2")))
+
+SIMD static inline __m512d v_floor(__m512d v) { return _mm512_roundscale_pd(v, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC); }
+SIMD static inline __m512d v_trunc(__m512d v) { return _mm512_roundscale_pd(v, _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC); }
+/* i < 0 ? 0 : (i > n - 1 ? n - 1 : i) on whole numbers held as doubles (a NaN gives 0:
+ * max/min return their second operand then). */
+SIMD static inline __m512d v_clamp(__m512d i, __m512d top) {
+    return _mm512_min_pd(_mm512_max_pd(i, _mm512_setzero_pd()), top);
+}
+
+SIMD static inline __m512i v_mix64(__m512i z) {
+    z = _mm512_mullo_epi64(_mm512_xor_si512(z, _mm512_srli_epi64(z, 30)), _mm512_set1_epi64((long long)0xBF58476D1CE4E5B9ULL));
+    z = _mm512_mullo_epi64(_mm512_xor_si512(z, _mm512_srli_epi64(z, 27)), _mm512_set1_epi64((long long)0x94D049BB133111EBULL));
+    return _mm512_xor_si512(z, _mm512_srli_epi64(z, 31));
+}
+
+/* normal32 of eight 32-bit words (in 64-bit lanes) where u falls inside the layer's
+ * rectangle; *outside gets the lanes that need normal_rare. */
+SIMD static inline __m512d v_normal32(const Model *m, __m512i word, __mmask8 *outside) {
+    const __m512i idx = _mm512_and_si512(word, _mm512_set1_epi64(127));
+    __m512d u = _mm512_cvtepi64_pd(_mm512_srli_epi64(word, 7));
+    u = _mm512_sub_pd(_mm512_mul_pd(_mm512_add_pd(u, _mm512_set1_pd(0.5)), _mm512_set1_pd(0x1p-24)), _mm512_set1_pd(1.0));
+    const __m512d ratio = _mm512_i64gather_pd(idx, m->zig_ratio, 8);
+    *outside = _mm512_cmp_pd_mask(_mm512_abs_pd(u), ratio, _CMP_NLT_UQ);
+    return _mm512_mul_pd(u, _mm512_i64gather_pd(idx, m->zig_x, 8));
+}
+
+/* Trilinear corner along one axis for eight cell coordinates f: as corner(). */
+SIMD static inline __m256i v_corner(__m512d f, int64_t n, int32_t stride, __m256i *step, __m256 *w) {
+    const __m512d i = v_floor(f);
+    *w = _mm512_cvtpd_ps(_mm512_sub_pd(f, i));
+    const __m512d top = _mm512_set1_pd((double)(n - 1));
+    __mmask8 inner = _mm512_cmp_pd_mask(i, _mm512_setzero_pd(), _CMP_GE_OQ) & _mm512_cmp_pd_mask(i, top, _CMP_LT_OQ);
+    *step = _mm256_maskz_mov_epi32(inner, _mm256_set1_epi32(stride));
+    return _mm256_mullo_epi32(_mm512_cvttpd_epi32(v_clamp(i, top)), _mm256_set1_epi32(stride));
+}
+
+SIMD static inline __m256 v_lerp(__m256 a, __m256 b, __m256 w) { return _mm256_add_ps(a, _mm256_mul_ps(w, _mm256_sub_ps(b, a))); }
+
+/* frame_wind's trilinear value of one frame (cells from base) at the eight lanes: corner
+ * offsets o + {0, di} + {0, dj} + {0, dk} [floats], weights fx, fy, fz; u[3] [m/s].  A
+ * corner's x and y are one 64-bit gather, z another. */
+SIMD static inline void v_trilinear(const float *base, __m256i o, __m256i di, __m256i dj, __m256i dk, __m256 fx,
+                                    __m256 fy, __m256 fz, __m512d *u) {
+    __m256 c[3][8];
+    for (int k = 0; k < 8; k++) {
+        __m256i off = o;
+        if (k & 1) off = _mm256_add_epi32(off, di);
+        if (k & 2) off = _mm256_add_epi32(off, dj);
+        if (k & 4) off = _mm256_add_epi32(off, dk);
+        const __m512i xy = _mm512_i32gather_epi64(off, (const long long *)base, 4);
+        c[0][k] = _mm256_castsi256_ps(_mm512_cvtepi64_epi32(xy));
+        c[1][k] = _mm256_castsi256_ps(_mm512_cvtepi64_epi32(_mm512_srli_epi64(xy, 32)));
+        c[2][k] = _mm256_i32gather_ps(base + 2, off, 4);
+    }
+    for (int a = 0; a < 3; a++) {  /* corner k = i + 2 j + 4 k: as frame_wind's b0, b1, r */
+        const __m256 *v = c[a];
+        __m256 b0 = v_lerp(v_lerp(v[0], v[1], fx), v_lerp(v[2], v[3], fx), fy);
+        __m256 b1 = v_lerp(v_lerp(v[4], v[5], fx), v_lerp(v[6], v[7], fx), fy);
+        u[a] = _mm512_cvtps_pd(v_lerp(b0, b1, fz));
+    }
+}
+
+/* wind_at_cell for eight lanes at cell coordinates (gx, gy, gz): u[3] [m/s]. */
+SIMD static inline void v_wind(const Model *m, __m512d gx, __m512d gy, __m512d gz, int64_t f0, int64_t f1,
+                               double weight, __m512d *u) {
+    const int32_t sj = (int32_t)(4 * m->nz), si = (int32_t)(4 * m->nz * m->ny);
+    __m256i di, dj, dk;
+    __m256 fx, fy, fz;
+    const __m512d half = _mm512_set1_pd(0.5);
+    __m256i o = v_corner(_mm512_sub_pd(gx, half), m->nx, si, &di, &fx);
+    o = _mm256_add_epi32(o, v_corner(_mm512_sub_pd(gy, half), m->ny, sj, &dj, &fy));
+    o = _mm256_add_epi32(o, v_corner(_mm512_sub_pd(gz, half), m->nz, 4, &dk, &fz));
+    const int64_t frame = 4 * m->nx * m->ny * m->nz;
+    v_trilinear(m->vel + f0 * frame, o, di, dj, dk, fx, fy, fz, u);
+    if (weight > 0.0) {
+        __m512d v[3];
+        v_trilinear(m->vel + f1 * frame, o, di, dj, dk, fx, fy, fz, v);
+        for (int c = 0; c < 3; c++) u[c] = _mm512_add_pd(u[c], _mm512_mul_pd(_mm512_set1_pd(weight), _mm512_sub_pd(v[c], u[c])));
+    }
+}
+
+/* A block of up to BLOCK_LANES rows in vector form while the call's steps run (SoA, one
+ * array per quantity). */
+#define BLOCK_LANES 64
+typedef struct {
+    double x[BLOCK_LANES], y[BLOCK_LANES], z[BLOCK_LANES];  /* centres [m] */
+    double bc[BLOCK_LANES], c0[BLOCK_LANES], sg0[BLOCK_LANES];  /* the sources' constants */
+    int64_t born[BLOCK_LANES];
+    uint64_t base0[BLOCK_LANES];  /* (2 uid + 1) G: stream(key, 2 uid) = mix64(key + base0) */
+    uint64_t w[2][BLOCK_LANES];   /* this step's two stream words */
+    double normal[3][BLOCK_LANES];  /* this step's standard normals */
+    double g[3][BLOCK_LANES], a[3][BLOCK_LANES], r[3][BLOCK_LANES];  /* for move() of slow lanes */
+    int64_t list[3 * BLOCK_LANES];  /* lanes (and axes) left to the scalar code */
+    int status[BLOCK_LANES];
+    __mmask8 live[BLOCK_LANES / 8], act[BLOCK_LANES / 8];
+} Block;
+
+/* Grid constants of the vector step, set once per call. */
+typedef struct {
+    __m512d ox, oy, oz, inv_h, h, dt, tx, ty, tz;
+    __m256i ny, nz, clear_shift;
+    const int *clear_words;
+} VGrid;
+
+/* The standard normals of step `step` for lanes 8b .. 8b + 7 (the active ones: born by
+ * then and not removed): into B->normal, except those outside their ziggurat rectangle,
+ * appended to B->list as 4 lane + axis.  Returns the new list length. */
+SIMD static inline int v_normals(const Model *m, const Steps *st, Block *B, int b, int64_t step, int listed) {
+    const int l0 = 8 * b;
+    const __m512i key = _mm512_set1_epi64((long long)st->step_keys[step - st->step0]);
+    const __m512i k0 = _mm512_add_epi64(key, _mm512_loadu_si512(B->base0 + l0));
+    const __m512i w0 = v_mix64(k0), w1 = v_mix64(_mm512_add_epi64(k0, _mm512_set1_epi64((long long)GOLDEN)));
+    _mm512_storeu_si512(B->w[0] + l0, w0);
+    _mm512_storeu_si512(B->w[1] + l0, w1);
+    const __m512i low = _mm512_set1_epi64(0xFFFFFFFFLL);
+    const __m512i words[3] = {_mm512_and_si512(w0, low), _mm512_srli_epi64(w0, 32), _mm512_and_si512(w1, low)};
+    const __m512i lane4 = _mm512_slli_epi64(_mm512_add_epi64(_mm512_set1_epi64(l0), _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0)), 2);
+    for (int a = 0; a < 3; a++) {
+        __mmask8 outside;
+        _mm512_storeu_pd(B->normal[a] + l0, v_normal32(m, words[a], &outside));
+        outside &= B->act[b];
+        _mm512_mask_compressstoreu_epi64(B->list + listed, outside, _mm512_add_epi64(lane4, _mm512_set1_epi64(a)));
+        listed += __builtin_popcount(outside);
+    }
+    return listed;
+}
+
+/* Step `step` (index j of the call) for the active lanes 8b .. 8b + 7 after their normals:
+ * wind, buoyancy, the move's fastest path; the other moves are appended to B->list.
+ * Returns the new list length. */
+SIMD static inline int v_move(const Model *m, const Steps *st, const VGrid *vg, Block *B, int b, int64_t step,
+                              int any_buoyant, int listed) {
+    const int l0 = 8 * b;
+    const int64_t j = step - st->step0;
+    const __mmask8 act = B->act[b];
+    const __m512d x = _mm512_loadu_pd(B->x + l0), y = _mm512_loadu_pd(B->y + l0), z = _mm512_loadu_pd(B->z + l0);
+    const __m512d gx = _mm512_mul_pd(_mm512_sub_pd(x, vg->ox), vg->inv_h);
+    const __m512d gy = _mm512_mul_pd(_mm512_sub_pd(y, vg->oy), vg->inv_h);
+    const __m512d gz = _mm512_mul_pd(_mm512_sub_pd(z, vg->oz), vg->inv_h);
+    __m512d u[3];
+    v_wind(m, gx, gy, gz, st->frame0[j], st->frame1[j], st->weight[j], u);
+    if (any_buoyant) {
+        const __m512i vborn = _mm512_loadu_si512(B->born + l0);
+        const __m512d vs = _mm512_loadu_pd(B->sg0 + l0), vb = _mm512_loadu_pd(B->bc + l0);
+        const __m512d age = _mm512_cvtepi64_pd(_mm512_sub_epi64(_mm512_set1_epi64(step), vborn));
+        const __m512d sig2 = _mm512_add_pd(_mm512_mul_pd(vs, vs),
+                                           _mm512_mul_pd(_mm512_set1_pd(m->gamma), _mm512_mul_pd(age, vg->dt)));
+        const __m512d num = _mm512_mul_pd(_mm512_mul_pd(vb, _mm512_loadu_pd(B->c0 + l0)), _mm512_mul_pd(_mm512_mul_pd(vs, vs), vs));
+        const __m512d lift = _mm512_div_pd(num, _mm512_mul_pd(sig2, _mm512_sqrt_pd(sig2)));
+        const __mmask8 buoyant = _mm512_cmp_pd_mask(vb, _mm512_setzero_pd(), _CMP_NEQ_UQ);
+        u[2] = _mm512_mask_add_pd(u[2], buoyant, u[2], lift);
+    }
+    __m512d r[3] = {_mm512_setzero_pd(), _mm512_setzero_pd(), _mm512_setzero_pd()};
+    if (m->walk_std > 0.0) {
+        const __m512d ws = _mm512_set1_pd(m->walk_std);
+        for (int a = 0; a < 3; a++) r[a] = _mm512_mul_pd(_mm512_loadu_pd(B->normal[a] + l0), ws);
+    }
+    const __m512d ax = _mm512_mul_pd(u[0], vg->dt), ay = _mm512_mul_pd(u[1], vg->dt), az = _mm512_mul_pd(u[2], vg->dt);
+    const __m512d dx = _mm512_add_pd(ax, r[0]), dy = _mm512_add_pd(ay, r[1]), dz = _mm512_add_pd(az, r[2]);
+    /* move()'s fastest path: the cell by ifloor and clampi, its clear reach */
+    const __m512d off1024 = _mm512_set1_pd(1024.0);
+    const __m512d fci = v_clamp(_mm512_sub_pd(v_trunc(_mm512_add_pd(gx, off1024)), off1024), vg->tx);
+    const __m512d fcj = v_clamp(_mm512_sub_pd(v_trunc(_mm512_add_pd(gy, off1024)), off1024), vg->ty);
+    const __m512d fck = v_clamp(_mm512_sub_pd(v_trunc(_mm512_add_pd(gz, off1024)), off1024), vg->tz);
+    __m256i cell = _mm256_add_epi32(_mm256_mullo_epi32(_mm512_cvttpd_epi32(fci), vg->ny), _mm512_cvttpd_epi32(fcj));
+    cell = _mm256_add_epi32(_mm256_mullo_epi32(cell, vg->nz), _mm512_cvttpd_epi32(fck));
+    const __m256i byte = _mm256_add_epi32(cell, vg->clear_shift);
+    __m256i word = _mm256_i32gather_epi32(vg->clear_words, _mm256_srli_epi32(byte, 2), 4);
+    word = _mm256_and_si256(_mm256_srlv_epi32(word, _mm256_slli_epi32(_mm256_and_si256(byte, _mm256_set1_epi32(3)), 3)),
+                            _mm256_set1_epi32(0xFF));
+    const __m512d reach = _mm512_mul_pd(_mm512_cvtepi32_pd(word), vg->h);
+    __mmask8 fast = _mm512_cmp_pd_mask(reach, _mm512_setzero_pd(), _CMP_GT_OQ);
+    fast &= _mm512_cmp_pd_mask(_mm512_abs_pd(dx), reach, _CMP_LE_OQ);
+    fast &= _mm512_cmp_pd_mask(_mm512_abs_pd(dy), reach, _CMP_LE_OQ);
+    fast &= _mm512_cmp_pd_mask(_mm512_abs_pd(dz), reach, _CMP_LE_OQ);
+    fast &= act;
+    _mm512_mask_storeu_pd(B->x + l0, fast, _mm512_add_pd(x, dx));
+    _mm512_mask_storeu_pd(B->y + l0, fast, _mm512_add_pd(y, dy));
+    _mm512_mask_storeu_pd(B->z + l0, fast, _mm512_add_pd(z, dz));
+    const __mmask8 slow = act & ~fast;
+    _mm512_storeu_pd(B->g[0] + l0, gx); _mm512_storeu_pd(B->g[1] + l0, gy); _mm512_storeu_pd(B->g[2] + l0, gz);
+    _mm512_storeu_pd(B->a[0] + l0, ax); _mm512_storeu_pd(B->a[1] + l0, ay); _mm512_storeu_pd(B->a[2] + l0, az);
+    _mm512_storeu_pd(B->r[0] + l0, r[0]); _mm512_storeu_pd(B->r[1] + l0, r[1]); _mm512_storeu_pd(B->r[2] + l0, r[2]);
+    const __m512i lanes = _mm512_add_epi64(_mm512_set1_epi64(l0), _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0));
+    _mm512_mask_compressstoreu_epi64(B->list + listed, slow, lanes);
+    return listed + __builtin_popcount(slow);
+}
+
+/* One step of the block: normals (vector), the rare ones (scalar), wind and fastest moves
+ * (vector), the other moves (scalar).  Returns the filament-steps done. */
+SIMD static inline int v_block_step(const Model *m, const Steps *st, const VGrid *vg, Block *B, int nb,
+                                    int64_t step, int any_buoyant) {
+    int done = 0, listed = 0;
+    const __m512i now = _mm512_set1_epi64(step);
+    for (int b = 0; b < nb; b++) {
+        B->act[b] = B->live[b] & _mm512_cmp_epi64_mask(_mm512_loadu_si512(B->born + 8 * b), now, _MM_CMPINT_LE);
+        done += __builtin_popcount(B->act[b]);
+    }
+    if (done == 0) return 0;
+    if (m->walk_std > 0.0) {
+        for (int b = 0; b < nb; b++)
+            if (B->act[b]) listed = v_normals(m, st, B, b, step, listed);
+        for (int e = 0; e < listed; e++) {  /* normal32's other branch, as step_normals has it */
+            const int q = (int)(B->list[e] >> 2), a = (int)(B->list[e] & 3);
+            const uint64_t key = B->w[a == 2][q];
+            const uint64_t word = a == 0 ? key & 0xFFFFFFFFULL : (a == 1 ? key >> 32 : key & 0xFFFFFFFFULL);
+            const double u = ((double)(int64_t)(word >> 7) + 0.5) * 0x1p-24 - 1.0;
+            B->normal[a][q] = normal_rare(m, key, (uint64_t)a, u, (int64_t)(word & 127));
+        }
+    }
+    listed = 0;
+    for (int b = 0; b < nb; b++)
+        if (B->act[b]) listed = v_move(m, st, vg, B, b, step, any_buoyant, listed);
+    for (int e = 0; e < listed; e++) {  /* the rest of move() */
+        const int q = (int)B->list[e];
+        double p[3] = {B->x[q], B->y[q], B->z[q]}, g[3] = {B->g[0][q], B->g[1][q], B->g[2][q]};
+        B->status[q] = move(m, p, g, B->a[0][q], B->a[1][q], B->a[2][q], B->r[0][q], B->r[1][q], B->r[2][q]);
+        B->x[q] = p[0]; B->y[q] = p[1]; B->z[q] = p[2];
+        if (B->status[q] == REMOVED) B->live[q / 8] &= (__mmask8)~(1u << (q % 8));
+    }
+    return done;
+}
+
+/* As move_rows_scalar, in blocks of BLOCK_LANES rows that take each step together (8
+ * lanes at a time, one block's lanes independent of each other, so the CPU overlaps
+ * them); the last hi - lo mod 8 rows one by one. */
+SIMD static void move_rows_simd(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
+                                int64_t *work_out, int64_t *removed) {
+    const Model local = *shared;
+    const Model *m = &local;
+    int64_t alive = lo, work = 0;
+    VGrid vg;
+    vg.ox = _mm512_set1_pd(m->origin[0]); vg.oy = _mm512_set1_pd(m->origin[1]); vg.oz = _mm512_set1_pd(m->origin[2]);
+    vg.inv_h = _mm512_set1_pd(m->inv_h); vg.h = _mm512_set1_pd(m->h); vg.dt = _mm512_set1_pd(m->dt);
+    vg.tx = _mm512_set1_pd((double)(m->nx - 1)); vg.ty = _mm512_set1_pd((double)(m->ny - 1));
+    vg.tz = _mm512_set1_pd((double)(m->nz - 1));
+    vg.ny = _mm256_set1_epi32((int32_t)m->ny); vg.nz = _mm256_set1_epi32((int32_t)m->nz);
+    /* The clear mask is read as the aligned 32-bit word holding each cell's byte (an
+     * aligned word never crosses a page, so the bytes around the array are never a fault). */
+    const uintptr_t clear_addr = (uintptr_t)m->clear;
+    vg.clear_words = (const int *)(clear_addr & ~(uintptr_t)3);
+    vg.clear_shift = _mm256_set1_epi32((int32_t)(clear_addr & 3));
+    Block B;
+    int64_t i = lo;
+    while (hi - i >= 8) {
+        const int n = hi - i >= BLOCK_LANES ? BLOCK_LANES : (int)((hi - i) & ~(int64_t)7), nb = n / 8;
+        int64_t first = st->step1;
+        int any_buoyant = 0;
+        for (int l = 0; l < n; l++) {
+            const int64_t row = i + l;
+            B.x[l] = m->pos[3 * row]; B.y[l] = m->pos[3 * row + 1]; B.z[l] = m->pos[3 * row + 2];
+            const int32_t s = m->src[row];
+            B.bc[l] = m->buoy_coef[s]; B.c0[l] = m->c0[s]; B.sg0[l] = m->sigma0[s];
+            any_buoyant |= B.bc[l] != 0.0;
+            B.born[l] = m->birth_step[row];
+            if (B.born[l] < first) first = B.born[l];
+            B.base0[l] = (2 * (uint64_t)m->uid[row] + 1) * GOLDEN;
+            B.status[l] = MOVED;
+        }
+        for (int b = 0; b < nb; b++) B.live[b] = 0xFF;
+        for (int64_t step = first > st->step0 ? first : st->step0; step < st->step1; step++)
+            work += v_block_step(m, st, &vg, &B, nb, step, any_buoyant);
+        for (int l = 0; l < n; l++) {
+            const double p[3] = {B.x[l], B.y[l], B.z[l]};
+            keep_or_count(m, i + l, p, B.status[l], &alive, removed);
+        }
+        i += n;
+    }
+    for (; i < hi; i++) {
+        double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
+        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], &work);
+        keep_or_count(m, i, p, status, &alive, removed);
+    }
+    *end = alive;
+    *work_out = work;
+}
+#else
+#define PB_HAVE_SIMD 0
+int pb_set_simd(int want) { (void)want; return 0; }
+#endif
+
+/* The rows' update on the fastest path this CPU and model allow (same bits on each). */
+static void move_rows(const Model *m, const Steps *st, int64_t lo, int64_t hi, int64_t *end, int64_t *work_out,
+                      int64_t *removed) {
+#if PB_HAVE_SIMD
+    if (simd_usable(m)) { move_rows_simd(m, st, lo, hi, end, work_out, removed); return; }
+#endif
+    move_rows_scalar(m, st, lo, hi, end, work_out, removed);
 }
 
 /* Move chunks of rows 0:total taken from *next_chunk (atomically) until none is left.

@@ -75,6 +75,14 @@ PARALLEL_MIN_WORK = 30_000
 CHUNKS_PER_THREAD = 4
 
 
+def vector_path(enabled: bool | None = None) -> bool:
+    """Whether the core moves eight filaments at a time with AVX-512 (on CPUs that have it,
+    for trilinear wind): ``True``/``False`` turns it on/off for this process, ``None`` only
+    asks.  Both paths give the same bits (the tests compare them); the environment variable
+    ``PLUMEBENCH_SIMD=0`` turns it off from the start.  Returns the setting now in force."""
+    return bool(_core.lib.pb_set_simd(-1 if enabled is None else int(bool(enabled))))
+
+
 def padded_wind(vel: np.ndarray) -> np.ndarray:
     """The wind (n_frames, nx, ny, nz, 3) [m/s] as the core reads it: float32 (..., 4) with a
     zero 4th component, so a cell is one aligned 16-byte load (``vel4[..., :3]`` is a view

@@ -1,0 +1,89 @@
+"""The core's vector path (eight filaments per AVX-512 step) gives the scalar path's bits."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from plumebench.formats.windfile import WindData
+from plumebench.stage2_dispersion import DispersionConfig, Simulation
+from plumebench.stage2_dispersion import advance
+from test_stage2_collisions_mass import _reference_room
+from test_stage2_parallel_writer import _busy_simulation
+
+
+def _cpu_has_avx512() -> bool:
+    flags = open("/proc/cpuinfo").read().split("flags")[1].split("\n")[0].split() if os.path.exists("/proc/cpuinfo") else []
+    return all(f in flags for f in ("avx512f", "avx512dq", "avx512vl"))
+
+
+@pytest.fixture
+def restore_vector_path():
+    before = advance.vector_path()
+    yield
+    advance.vector_path(before)
+
+
+def _final_states(make, steps, threads=1):
+    """The state after ``steps`` calls of one snapshot interval, on each path."""
+    out = []
+    for on in (False, True):
+        assert advance.vector_path(on) == (on and _cpu_has_avx512())
+        sim = make()
+        sim.threads = threads
+        if threads > 1:  # measured costs that make the run-time path choice take the parallel path
+            sim._path_cost, sim._path_calls = [1.0, 1e-9], [2, 2]
+        for _ in range(steps):
+            sim.advance(sim.step_index + sim.steps_per_snapshot)
+        out.append(sim.get_state())
+    return out
+
+
+def _assert_same(a, b):
+    assert a["step_index"] == b["step_index"]
+    for key in a:
+        if isinstance(a[key], np.ndarray):
+            assert a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]), key
+        else:
+            assert a[key] == b[key], key
+
+
+@pytest.mark.filterwarnings("ignore::plumebench.stage2_dispersion.simulation.CFLWarning")
+@pytest.mark.parametrize("release, boundary, interpolation, diffusivity", [
+    ("deterministic", "outlet", "trilinear", 0.05),
+    ("poisson", "wall", "trilinear", 0.05),
+    ("poisson", "wall", "trilinear", 0.0),     # no random walk: the normals are skipped
+    ("deterministic", "wall", "nearest", 0.05),  # nearest wind: the scalar path serves both
+])
+def test_vector_and_scalar_paths_give_the_same_bits(restore_vector_path, release, boundary, interpolation,
+                                                    diffusivity):
+    # The reference room: two wind frames blended in time, buoyant hydrogen and ethanol,
+    # point/sphere/box sources, an obstacle (slow moves), outlets (removals), births inside
+    # every call and live counts that are not multiples of 8 (the scalar tail).
+    wind, sources = _reference_room()
+    disp = DispersionConfig(dt=0.2, snapshot_interval=1.0, duration=4.0, eddy_diffusivity=diffusivity,
+                            buoyancy=True, release=release, boundary=boundary, seed=5,
+                            space_interpolation=interpolation)
+    scalar, vector = _final_states(lambda: Simulation(wind, sources, disp), 4)
+    _assert_same(scalar, vector)
+    assert len(vector["uid"]) > 1000 and vector["removed_count"].sum() > 0
+
+
+def test_vector_path_is_exact_with_many_filaments_and_two_threads(restore_vector_path, monkeypatch):
+    # ~100,000 filaments through an obstacle to an outlet, serial and parallel.
+    monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
+    for threads in (1, 2):
+        scalar, vector = _final_states(lambda: _busy_simulation(threads), 4, threads)
+        _assert_same(scalar, vector)
+    assert len(vector["uid"]) > 10_000
+
+
+def test_the_environment_turns_the_vector_path_off():
+    code = "from plumebench.stage2_dispersion import advance; print(advance.vector_path())"
+    for value, expected in (("0", "False"), ("1", str(_cpu_has_avx512()))):
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                             env=dict(os.environ, PLUMEBENCH_SIMD=value), cwd="/")
+        assert res.returncode == 0, res.stderr[-2000:]
+        assert res.stdout.split()[-1] == expected
