@@ -153,6 +153,7 @@ class Simulation:
         self._steady_frames: dict = {}
         self._path_cost: list = [None, None]  # wall s per filament-step: serial, parallel
         self._path_calls = [0, 0]  # calls timed per path (the first is not counted)
+        self._path_samples: list = [[], []]  # the last _COST_SAMPLES of each path
         self._eligible_calls = 0
         self._check_cfl(pre)
 
@@ -278,10 +279,15 @@ class Simulation:
             self._record_cost(parallel, (time.perf_counter() - t0) / work)
 
     # Path choice.  Both paths give bit-identical results, so the faster one can be picked
-    # at run time: the measured wall time per filament-step of each (a running average), the
-    # slower one retried every _PROBE_EVERY calls.  On a machine whose cores are busy with
-    # other work the parallel path can lose (a descheduled thread stalls the others); then
-    # the run goes on serially instead of slower than one thread.
+    # at run time: the measured wall time per filament-step of each (the median of its last
+    # _COST_SAMPLES calls), the slower one retried every _PROBE_EVERY calls.  On a machine
+    # whose cores are busy with other work the parallel path can lose (a descheduled thread
+    # stalls the others); then the run goes on serially instead of slower than one thread.
+    # A median, not a running average: one call slowed by another process (a 3x outlier is
+    # common on a 2-vCPU machine) moved the average enough to send an idle run to the slower
+    # path for 32 calls at a time; the reference case took 20-208 of its 588 calls serially
+    # (4 runs, 2 threads) with the average, 20-64 with the median (4 runs, same session).
+    _COST_SAMPLES = 3
     _PROBE_EVERY = 32  # a probe of the serial path costs ~half a call: ~1.5 % of a 2-thread run
 
     def _choose_parallel(self) -> bool:
@@ -300,8 +306,10 @@ class Simulation:
             # starting the thread pool: up to 10x a normal call) that would bias the
             # choice against it for a long while; it is not counted.
             return
-        old = self._path_cost[path]
-        self._path_cost[path] = seconds_per_step if old is None else 0.7 * old + 0.3 * seconds_per_step
+        recent = self._path_samples[path]
+        recent.append(seconds_per_step)
+        del recent[:-self._COST_SAMPLES]
+        self._path_cost[path] = float(np.median(recent))
 
     def step(self) -> None:
         """Release, then move every filament by one step."""

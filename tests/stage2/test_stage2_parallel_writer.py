@@ -215,3 +215,18 @@ def test_the_faster_path_is_chosen_and_the_slower_one_probed(monkeypatch):
         for k in range(calls):
             sim.advance(sim.step_index + 1)
         assert used.count(usual) == calls - 2 and len(used) == calls  # the other one: 2 probes
+
+
+def test_one_slow_call_does_not_switch_the_path():
+    # A call slowed by another process (3x and more on a busy 2-vCPU machine) must not send
+    # the run to the slower path: each path's cost is the median of its last calls.
+    sim = _busy_simulation(2)
+    for path, cost in ((0, 2e-9), (1, 1e-9)):
+        for _ in range(sim._COST_SAMPLES + 1):  # the first call of a path is not counted
+            sim._record_cost(bool(path), cost)
+    sim._eligible_calls = 0
+    assert sim._choose_parallel()
+    sim._record_cost(True, 10e-9)  # one outlier
+    assert sim._path_cost[1] == 1e-9 and sim._choose_parallel()
+    sim._record_cost(True, 10e-9)  # slow twice running: the parallel path did become slower
+    assert sim._path_cost[1] == 10e-9 and not sim._choose_parallel()
