@@ -194,6 +194,11 @@ def main() -> None:
     print(f"reference case: {args.duration:g} s at dt 0.1 s, snapshots every 0.5 s, compression "
           f"{args.compression}; {os.cpu_count()} CPUs; median of {args.repeat} fresh processes per row; "
           f"load average at start {os.getloadavg()[0]:.2f}")
+    try:  # the core's vector path (absent from older checkouts)
+        from plumebench.stage2_dispersion.advance import vector_path
+        print(f"stage 2 core: vector path {vector_path()} (PLUMEBENCH_SIMD={os.environ.get('PLUMEBENCH_SIMD', 'unset')})")
+    except ImportError:
+        pass
     probe_start = speed_probe()
     print(f"speed probe (fixed Python loop, best of 3): {probe_start * 1e3:.1f} ms")
     measure(1000.0, True, 1, argparse.Namespace(compression=args.compression, duration=1.0))  # fill the cache

@@ -506,6 +506,7 @@ static void move_rows_scalar(const Model *shared, const Steps *st, int64_t lo, i
 static int simd_wanted = -1;  /* -1: not decided yet; 0: off; 1: on (the CPU has it) */
 
 static int simd_supported(void) {
+    __builtin_cpu_init();
     return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq")
            && __builtin_cpu_supports("avx512vl");
 }
