@@ -484,13 +484,17 @@ static void move_rows_scalar(const Model *shared, const Steps *st, int64_t lo, i
 
 /* ------------------------------------------------------------------ the update, 8 at a time */
 /* On CPUs with AVX-512 (F, DQ, VL) eight filaments move through each step together, one
- * per lane: every lane does the very IEEE operations of move_filament in the same order
- * (no fused multiply-adds: -ffp-contract=off; floor and truncation by roundscale, exact),
- * and whatever leaves the common path - a normal outside its ziggurat rectangle, a move
- * that is not inside its cell's clear block - is finished by the scalar code of that very
- * lane.  So both paths give the same bits (the tests compare them), and the scalar path
- * stays the statement of the update.  PLUMEBENCH_SIMD=0 in the environment, or
- * pb_set_simd(0), turns the vector path off.
+ * per lane; on CPUs with AVX2 but no AVX-512 (AMD Zen 2/3, most Intel client chips) the
+ * AVX2 variant below moves the same blocks four lanes at a time.  Every lane does the very
+ * IEEE operations of move_filament in the same order (no fused multiply-adds:
+ * -ffp-contract=off, and neither target enables "fma"; floor and truncation by roundscale
+ * or round_pd, exact), and whatever leaves the common path - a normal outside its
+ * ziggurat rectangle, a move that is not inside its cell's clear block - is finished by
+ * the scalar code of that very lane.  So every path gives the same bits (the tests compare
+ * each level this CPU has with the scalar path), and the scalar path stays the statement
+ * of the update.  pb_set_simd(level) picks the level (0 scalar, 1 AVX2, 2 AVX-512, each at
+ * most what the CPU has); PLUMEBENCH_SIMD=0 in the environment starts with the scalar
+ * path, PLUMEBENCH_SIMD=1 with at most AVX2.
  *
  * Shape (each step measured on the reference case, 1 thread, interleaved in one process):
  * 8 lanes alone were 1.4x faster than scalar; a block of 64 rows taking each step
@@ -498,33 +502,151 @@ static void move_rows_scalar(const Model *shared, const Steps *st, int64_t lo, i
  * one group's gathers, gained 10 %; leaving the rare normals (~2.8 % of them, with exp
  * calls) and the slow moves to lists worked through after each vector pass, so that their
  * unpredictable branches no longer discard vector work in flight, another 9 %: ~1.9x in
- * all.  A corner's x and y are one 64-bit gather (4 % over three 32-bit ones). */
+ * all.  A corner's x and y are one 64-bit gather (4 % over three 32-bit ones).
+ *
+ * The AVX2 variant keeps that shape (the same Block, lists and scalar finishing; each
+ * 8-lane group is two 4-lane halves) and does without what AVX-512 adds: compare results
+ * and _mm256_movemask_pd instead of mask registers, blends instead of masked stores, a
+ * scalar loop over the mask bits instead of compress-store, SplitMix64's 64-bit multiplies
+ * from 32-bit ones (_mm256_mul_epu32, exact mod 2^64), int32 conversions where AVX-512
+ * converts int64 (the ziggurat's word >> 7 < 2^25) and the 2^52 + 2^51 trick for a
+ * filament's age (exact below 2^51 steps). */
 #if (defined(__x86_64__) || defined(__i386__)) && defined(__GNUC__) && !defined(__clang__)
 #define PB_HAVE_SIMD 1
 #include <immintrin.h>
 
-static int simd_wanted = -1;  /* -1: not decided yet; 0: off; 1: on (the CPU has it) */
+#define SIMD_SCALAR 0
+#define SIMD_AVX2 1
+#define SIMD_AVX512 2
+static int simd_level = -1;  /* -1: not decided yet; else the level in force */
 
-static int simd_supported(void) {
-    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq")
-           && __builtin_cpu_supports("avx512vl");
+/* The best level this CPU has. */
+static int simd_best(void) {
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl"))
+        return SIMD_AVX512;
+    return __builtin_cpu_supports("avx2") ? SIMD_AVX2 : SIMD_SCALAR;
 }
 
-/* Turn the vector path on (1) or off (0), or ask (-1); returns whether it is on. */
+/* Use level `want` (0 scalar, 1 AVX2, 2 AVX-512; at most what the CPU has), or ask (-1);
+ * returns the level now in force.  First decided by PLUMEBENCH_SIMD: 0 scalar, 1 at most
+ * AVX2, anything else (or unset) the best the CPU has. */
 int pb_set_simd(int want) {
-    if (want >= 0) simd_wanted = want && simd_supported();
-    if (simd_wanted < 0) {
+    if (simd_level < 0 && want < 0) {
         const char *env = getenv("PLUMEBENCH_SIMD");
-        simd_wanted = (env == NULL || strcmp(env, "0") != 0) && simd_supported();
+        want = env == NULL ? SIMD_AVX512 : (strcmp(env, "0") == 0 ? SIMD_SCALAR : (strcmp(env, "1") == 0 ? SIMD_AVX2 : SIMD_AVX512));
     }
-    return simd_wanted;
+    if (want >= 0) {
+        const int best = simd_best();
+        simd_level = want < best ? want : best;
+    }
+    return simd_level;
 }
 
-/* The vector path covers trilinear wind on grids whose cell indices fit in 32 bits. */
+/* The level for this model: the vector paths cover trilinear wind on grids whose cell
+ * indices fit in 32 bits. */
 static inline int simd_usable(const Model *m) {
-    return pb_set_simd(-1) && m->trilinear && m->nx * m->ny * m->nz * 4 < (int64_t)INT32_MAX;
+    const int level = pb_set_simd(-1);
+    return m->trilinear && m->nx * m->ny * m->nz * 4 < (int64_t)INT32_MAX ? level : SIMD_SCALAR;
 }
 
+/* A block of up to BLOCK_LANES rows in vector form while the call's steps run (SoA, one
+ * array per quantity). */
+#define BLOCK_LANES 64
+typedef struct {
+    double x[BLOCK_LANES], y[BLOCK_LANES], z[BLOCK_LANES];  /* centres [m] */
+    double bc[BLOCK_LANES], c0[BLOCK_LANES], sg0[BLOCK_LANES];  /* the sources' constants */
+    int64_t born[BLOCK_LANES];
+    uint64_t base0[BLOCK_LANES];  /* (2 uid + 1) G: stream(key, 2 uid) = mix64(key + base0) */
+    uint64_t w[2][BLOCK_LANES];   /* this step's two stream words */
+    double normal[3][BLOCK_LANES];  /* this step's standard normals */
+    double g[3][BLOCK_LANES], a[3][BLOCK_LANES], r[3][BLOCK_LANES];  /* for move() of slow lanes */
+    int64_t list[3 * BLOCK_LANES];  /* lanes (and axes) left to the scalar code */
+    int status[BLOCK_LANES];
+    uint8_t live[BLOCK_LANES / 8], act[BLOCK_LANES / 8];  /* bit l of [b]: lane 8 b + l */
+} Block;
+
+/* The scalar parts every vector level shares. */
+
+/* normal32's other branch, as step_normals has it, for the listed 4 lane + axis. */
+static inline void block_rare_normals(const Model *m, Block *B, int listed) {
+    for (int e = 0; e < listed; e++) {
+        const int q = (int)(B->list[e] >> 2), a = (int)(B->list[e] & 3);
+        const uint64_t key = B->w[a == 2][q];
+        const uint64_t word = a == 0 ? key & 0xFFFFFFFFULL : (a == 1 ? key >> 32 : key & 0xFFFFFFFFULL);
+        const double u = ((double)(int64_t)(word >> 7) + 0.5) * 0x1p-24 - 1.0;
+        B->normal[a][q] = normal_rare(m, key, (uint64_t)a, u, (int64_t)(word & 127));
+    }
+}
+
+/* The rest of move() for the listed lanes. */
+static inline void block_slow_moves(const Model *m, Block *B, int listed) {
+    for (int e = 0; e < listed; e++) {
+        const int q = (int)B->list[e];
+        double p[3] = {B->x[q], B->y[q], B->z[q]}, g[3] = {B->g[0][q], B->g[1][q], B->g[2][q]};
+        B->status[q] = move(m, p, g, B->a[0][q], B->a[1][q], B->a[2][q], B->r[0][q], B->r[1][q], B->r[2][q]);
+        B->x[q] = p[0]; B->y[q] = p[1]; B->z[q] = p[2];
+        if (B->status[q] == REMOVED) B->live[q / 8] &= (uint8_t)~(1u << (q % 8));
+    }
+}
+
+/* One step of a block (nb groups of 8 lanes) on one vector level, with that level's grid
+ * constants; returns the filament-steps done. */
+typedef int (*BlockStep)(const Model *m, const Steps *st, const void *grid, Block *B, int nb, int64_t step,
+                         int any_buoyant);
+
+/* As move_rows_scalar, in blocks of BLOCK_LANES rows that take each step together (one
+ * block's lanes independent of each other, so the CPU overlaps them); the last
+ * hi - lo mod 8 rows one by one. */
+static void move_rows_blocks(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
+                             int64_t *work_out, int64_t *removed, BlockStep block_step, const void *grid) {
+    const Model local = *shared;
+    const Model *m = &local;
+    int64_t alive = lo, work = 0;
+    Block B;
+    int64_t i = lo;
+    while (hi - i >= 8) {
+        const int n = hi - i >= BLOCK_LANES ? BLOCK_LANES : (int)((hi - i) & ~(int64_t)7), nb = n / 8;
+        int64_t first = st->step1;
+        int any_buoyant = 0;
+        for (int l = 0; l < n; l++) {
+            const int64_t row = i + l;
+            B.x[l] = m->pos[3 * row]; B.y[l] = m->pos[3 * row + 1]; B.z[l] = m->pos[3 * row + 2];
+            const int32_t s = m->src[row];
+            B.bc[l] = m->buoy_coef[s]; B.c0[l] = m->c0[s]; B.sg0[l] = m->sigma0[s];
+            any_buoyant |= B.bc[l] != 0.0;
+            B.born[l] = m->birth_step[row];
+            if (B.born[l] < first) first = B.born[l];
+            B.base0[l] = (2 * (uint64_t)m->uid[row] + 1) * GOLDEN;
+            B.status[l] = MOVED;
+        }
+        for (int b = 0; b < nb; b++) B.live[b] = 0xFF;
+        for (int64_t step = first > st->step0 ? first : st->step0; step < st->step1; step++)
+            work += block_step(m, st, grid, &B, nb, step, any_buoyant);
+        for (int l = 0; l < n; l++) {
+            const double p[3] = {B.x[l], B.y[l], B.z[l]};
+            keep_or_count(m, i + l, p, B.status[l], &alive, removed);
+        }
+        i += n;
+    }
+    for (; i < hi; i++) {
+        double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
+        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], &work);
+        keep_or_count(m, i, p, status, &alive, removed);
+    }
+    *end = alive;
+    *work_out = work;
+}
+
+/* The clear mask is read as the aligned 32-bit word holding each cell's byte (an aligned
+ * word never crosses a page, so the bytes around the array are never a fault): the words'
+ * base and the byte offset of cell 0 in them. */
+static inline const int *clear_words(const Model *m, int32_t *shift) {
+    const uintptr_t clear_addr = (uintptr_t)m->clear;
+    *shift = (int32_t)(clear_addr & 3);
+    return (const int *)(clear_addr & ~(uintptr_t)3);
+}
+
+/* ---------------- AVX-512: 8 lanes per group */
 #define SIMD __attribute__((target("avx512f,avx512dq,avx512vl,avx2")))
 
 SIMD static inline __m512d v_floor(__m512d v) { return _mm512_roundscale_pd(v, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC); }
@@ -607,21 +729,6 @@ SIMD static inline void v_wind(const Model *m, __m512d gx, __m512d gy, __m512d g
     }
 }
 
-/* A block of up to BLOCK_LANES rows in vector form while the call's steps run (SoA, one
- * array per quantity). */
-#define BLOCK_LANES 64
-typedef struct {
-    double x[BLOCK_LANES], y[BLOCK_LANES], z[BLOCK_LANES];  /* centres [m] */
-    double bc[BLOCK_LANES], c0[BLOCK_LANES], sg0[BLOCK_LANES];  /* the sources' constants */
-    int64_t born[BLOCK_LANES];
-    uint64_t base0[BLOCK_LANES];  /* (2 uid + 1) G: stream(key, 2 uid) = mix64(key + base0) */
-    uint64_t w[2][BLOCK_LANES];   /* this step's two stream words */
-    double normal[3][BLOCK_LANES];  /* this step's standard normals */
-    double g[3][BLOCK_LANES], a[3][BLOCK_LANES], r[3][BLOCK_LANES];  /* for move() of slow lanes */
-    int64_t list[3 * BLOCK_LANES];  /* lanes (and axes) left to the scalar code */
-    int status[BLOCK_LANES];
-    __mmask8 live[BLOCK_LANES / 8], act[BLOCK_LANES / 8];
-} Block;
 
 /* Grid constants of the vector step, set once per call. */
 typedef struct {
@@ -716,8 +823,9 @@ SIMD static inline int v_move(const Model *m, const Steps *st, const VGrid *vg, 
 
 /* One step of the block: normals (vector), the rare ones (scalar), wind and fastest moves
  * (vector), the other moves (scalar).  Returns the filament-steps done. */
-SIMD static inline int v_block_step(const Model *m, const Steps *st, const VGrid *vg, Block *B, int nb,
-                                    int64_t step, int any_buoyant) {
+SIMD static int v_block_step(const Model *m, const Steps *st, const void *grid, Block *B, int nb, int64_t step,
+                             int any_buoyant) {
+    const VGrid *vg = grid;
     int done = 0, listed = 0;
     const __m512i now = _mm512_set1_epi64(step);
     for (int b = 0; b < nb; b++) {
@@ -728,79 +836,256 @@ SIMD static inline int v_block_step(const Model *m, const Steps *st, const VGrid
     if (m->walk_std > 0.0) {
         for (int b = 0; b < nb; b++)
             if (B->act[b]) listed = v_normals(m, st, B, b, step, listed);
-        for (int e = 0; e < listed; e++) {  /* normal32's other branch, as step_normals has it */
-            const int q = (int)(B->list[e] >> 2), a = (int)(B->list[e] & 3);
-            const uint64_t key = B->w[a == 2][q];
-            const uint64_t word = a == 0 ? key & 0xFFFFFFFFULL : (a == 1 ? key >> 32 : key & 0xFFFFFFFFULL);
-            const double u = ((double)(int64_t)(word >> 7) + 0.5) * 0x1p-24 - 1.0;
-            B->normal[a][q] = normal_rare(m, key, (uint64_t)a, u, (int64_t)(word & 127));
-        }
+        block_rare_normals(m, B, listed);
     }
     listed = 0;
     for (int b = 0; b < nb; b++)
         if (B->act[b]) listed = v_move(m, st, vg, B, b, step, any_buoyant, listed);
-    for (int e = 0; e < listed; e++) {  /* the rest of move() */
-        const int q = (int)B->list[e];
-        double p[3] = {B->x[q], B->y[q], B->z[q]}, g[3] = {B->g[0][q], B->g[1][q], B->g[2][q]};
-        B->status[q] = move(m, p, g, B->a[0][q], B->a[1][q], B->a[2][q], B->r[0][q], B->r[1][q], B->r[2][q]);
-        B->x[q] = p[0]; B->y[q] = p[1]; B->z[q] = p[2];
-        if (B->status[q] == REMOVED) B->live[q / 8] &= (__mmask8)~(1u << (q % 8));
-    }
+    block_slow_moves(m, B, listed);
     return done;
 }
 
-/* As move_rows_scalar, in blocks of BLOCK_LANES rows that take each step together (8
- * lanes at a time, one block's lanes independent of each other, so the CPU overlaps
- * them); the last hi - lo mod 8 rows one by one. */
-SIMD static void move_rows_simd(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
-                                int64_t *work_out, int64_t *removed) {
-    const Model local = *shared;
-    const Model *m = &local;
-    int64_t alive = lo, work = 0;
+/* move_rows_blocks with eight lanes per group. */
+SIMD static void move_rows_avx512(const Model *m, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
+                                  int64_t *work_out, int64_t *removed) {
     VGrid vg;
     vg.ox = _mm512_set1_pd(m->origin[0]); vg.oy = _mm512_set1_pd(m->origin[1]); vg.oz = _mm512_set1_pd(m->origin[2]);
     vg.inv_h = _mm512_set1_pd(m->inv_h); vg.h = _mm512_set1_pd(m->h); vg.dt = _mm512_set1_pd(m->dt);
     vg.tx = _mm512_set1_pd((double)(m->nx - 1)); vg.ty = _mm512_set1_pd((double)(m->ny - 1));
     vg.tz = _mm512_set1_pd((double)(m->nz - 1));
     vg.ny = _mm256_set1_epi32((int32_t)m->ny); vg.nz = _mm256_set1_epi32((int32_t)m->nz);
-    /* The clear mask is read as the aligned 32-bit word holding each cell's byte (an
-     * aligned word never crosses a page, so the bytes around the array are never a fault). */
-    const uintptr_t clear_addr = (uintptr_t)m->clear;
-    vg.clear_words = (const int *)(clear_addr & ~(uintptr_t)3);
-    vg.clear_shift = _mm256_set1_epi32((int32_t)(clear_addr & 3));
-    Block B;
-    int64_t i = lo;
-    while (hi - i >= 8) {
-        const int n = hi - i >= BLOCK_LANES ? BLOCK_LANES : (int)((hi - i) & ~(int64_t)7), nb = n / 8;
-        int64_t first = st->step1;
-        int any_buoyant = 0;
-        for (int l = 0; l < n; l++) {
-            const int64_t row = i + l;
-            B.x[l] = m->pos[3 * row]; B.y[l] = m->pos[3 * row + 1]; B.z[l] = m->pos[3 * row + 2];
-            const int32_t s = m->src[row];
-            B.bc[l] = m->buoy_coef[s]; B.c0[l] = m->c0[s]; B.sg0[l] = m->sigma0[s];
-            any_buoyant |= B.bc[l] != 0.0;
-            B.born[l] = m->birth_step[row];
-            if (B.born[l] < first) first = B.born[l];
-            B.base0[l] = (2 * (uint64_t)m->uid[row] + 1) * GOLDEN;
-            B.status[l] = MOVED;
-        }
-        for (int b = 0; b < nb; b++) B.live[b] = 0xFF;
-        for (int64_t step = first > st->step0 ? first : st->step0; step < st->step1; step++)
-            work += v_block_step(m, st, &vg, &B, nb, step, any_buoyant);
-        for (int l = 0; l < n; l++) {
-            const double p[3] = {B.x[l], B.y[l], B.z[l]};
-            keep_or_count(m, i + l, p, B.status[l], &alive, removed);
-        }
-        i += n;
+    int32_t shift;
+    vg.clear_words = clear_words(m, &shift);
+    vg.clear_shift = _mm256_set1_epi32(shift);
+    move_rows_blocks(m, st, lo, hi, end, work_out, removed, v_block_step, &vg);
+}
+
+/* ---------------- AVX2: 4 lanes per group (each 8-lane group of the block in two halves) */
+#define AVX2 __attribute__((target("avx2")))
+
+AVX2 static inline __m256d y_abs(__m256d v) { return _mm256_and_pd(v, _mm256_castsi256_pd(_mm256_set1_epi64x(INT64_MAX))); }
+/* As v_clamp (a NaN gives 0). */
+AVX2 static inline __m256d y_clamp(__m256d i, __m256d top) {
+    return _mm256_min_pd(_mm256_max_pd(i, _mm256_setzero_pd()), top);
+}
+/* All-ones in the 64-bit lanes whose bit is set in bits (bit l: lane l). */
+AVX2 static inline __m256d y_lanes(int bits) {
+    const __m256i bit = _mm256_setr_epi64x(1, 2, 4, 8);
+    return _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(_mm256_set1_epi64x(bits), bit), bit));
+}
+/* The low 32 bits of the four 64-bit lanes in the low half, the high 32 bits in the high half. */
+AVX2 static inline __m256i y_split32(__m256i v) {
+    return _mm256_permutevar8x32_epi32(v, _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7));
+}
+/* Append lane + first of each set bit to the list. */
+static inline int append_bits(int64_t *list, int listed, unsigned bits, int64_t first, int64_t scale) {
+    for (; bits; bits &= bits - 1) list[listed++] = first + scale * __builtin_ctz(bits);
+    return listed;
+}
+
+/* z * c mod 2^64 for the constant c = chi 2^32 + clo: lo lo + (hi lo + lo hi) 2^32. */
+AVX2 static inline __m256i y_mul64(__m256i z, uint64_t c) {
+    const __m256i clo = _mm256_set1_epi64x((long long)(c & 0xFFFFFFFFULL)), chi = _mm256_set1_epi64x((long long)(c >> 32));
+    const __m256i cross = _mm256_add_epi64(_mm256_mul_epu32(_mm256_srli_epi64(z, 32), clo), _mm256_mul_epu32(z, chi));
+    return _mm256_add_epi64(_mm256_mul_epu32(z, clo), _mm256_slli_epi64(cross, 32));
+}
+
+AVX2 static inline __m256i y_mix64(__m256i z) {
+    z = y_mul64(_mm256_xor_si256(z, _mm256_srli_epi64(z, 30)), 0xBF58476D1CE4E5B9ULL);
+    z = y_mul64(_mm256_xor_si256(z, _mm256_srli_epi64(z, 27)), 0x94D049BB133111EBULL);
+    return _mm256_xor_si256(z, _mm256_srli_epi64(z, 31));
+}
+
+/* normal32 of four 32-bit words where u falls inside the layer's rectangle; *outside gets
+ * the lanes (bits) that need normal_rare. */
+AVX2 static inline __m256d y_normal32(const Model *m, __m128i word, int *outside) {
+    const __m128i idx = _mm_and_si128(word, _mm_set1_epi32(127));
+    __m256d u = _mm256_cvtepi32_pd(_mm_srli_epi32(word, 7));  /* < 2^25: exact through int32 */
+    u = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(u, _mm256_set1_pd(0.5)), _mm256_set1_pd(0x1p-24)), _mm256_set1_pd(1.0));
+    const __m256d ratio = _mm256_i32gather_pd(m->zig_ratio, idx, 8);
+    *outside = _mm256_movemask_pd(_mm256_cmp_pd(y_abs(u), ratio, _CMP_NLT_UQ));
+    return _mm256_mul_pd(u, _mm256_i32gather_pd(m->zig_x, idx, 8));
+}
+
+/* Trilinear corner along one axis for four cell coordinates f: as corner(). */
+AVX2 static inline __m128i y_corner(__m256d f, int64_t n, int32_t stride, __m128i *step, __m128 *w) {
+    const __m256d i = _mm256_round_pd(f, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+    *w = _mm256_cvtpd_ps(_mm256_sub_pd(f, i));
+    const __m256d top = _mm256_set1_pd((double)(n - 1));
+    const __m256d inner = _mm256_and_pd(_mm256_cmp_pd(i, _mm256_setzero_pd(), _CMP_GE_OQ), _mm256_cmp_pd(i, top, _CMP_LT_OQ));
+    *step = _mm256_cvttpd_epi32(_mm256_and_pd(inner, _mm256_set1_pd((double)stride)));
+    return _mm_mullo_epi32(_mm256_cvttpd_epi32(y_clamp(i, top)), _mm_set1_epi32(stride));
+}
+
+AVX2 static inline __m128 y_lerp(__m128 a, __m128 b, __m128 w) { return _mm_add_ps(a, _mm_mul_ps(w, _mm_sub_ps(b, a))); }
+
+/* As v_trilinear for four lanes. */
+AVX2 static inline void y_trilinear(const float *base, __m128i o, __m128i di, __m128i dj, __m128i dk, __m128 fx,
+                                    __m128 fy, __m128 fz, __m256d *u) {
+    __m128 c[3][8];
+    for (int k = 0; k < 8; k++) {
+        __m128i off = o;
+        if (k & 1) off = _mm_add_epi32(off, di);
+        if (k & 2) off = _mm_add_epi32(off, dj);
+        if (k & 4) off = _mm_add_epi32(off, dk);
+        const __m256i xy = y_split32(_mm256_i32gather_epi64((const long long *)base, off, 4));
+        c[0][k] = _mm_castsi128_ps(_mm256_castsi256_si128(xy));
+        c[1][k] = _mm_castsi128_ps(_mm256_extracti128_si256(xy, 1));
+        c[2][k] = _mm_i32gather_ps(base + 2, off, 4);
     }
-    for (; i < hi; i++) {
-        double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
-        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], &work);
-        keep_or_count(m, i, p, status, &alive, removed);
+    for (int a = 0; a < 3; a++) {
+        const __m128 *v = c[a];
+        __m128 b0 = y_lerp(y_lerp(v[0], v[1], fx), y_lerp(v[2], v[3], fx), fy);
+        __m128 b1 = y_lerp(y_lerp(v[4], v[5], fx), y_lerp(v[6], v[7], fx), fy);
+        u[a] = _mm256_cvtps_pd(y_lerp(b0, b1, fz));
     }
-    *end = alive;
-    *work_out = work;
+}
+
+/* As v_wind for four lanes. */
+AVX2 static inline void y_wind(const Model *m, __m256d gx, __m256d gy, __m256d gz, int64_t f0, int64_t f1,
+                               double weight, __m256d *u) {
+    const int32_t sj = (int32_t)(4 * m->nz), si = (int32_t)(4 * m->nz * m->ny);
+    __m128i di, dj, dk;
+    __m128 fx, fy, fz;
+    const __m256d half = _mm256_set1_pd(0.5);
+    __m128i o = y_corner(_mm256_sub_pd(gx, half), m->nx, si, &di, &fx);
+    o = _mm_add_epi32(o, y_corner(_mm256_sub_pd(gy, half), m->ny, sj, &dj, &fy));
+    o = _mm_add_epi32(o, y_corner(_mm256_sub_pd(gz, half), m->nz, 4, &dk, &fz));
+    const int64_t frame = 4 * m->nx * m->ny * m->nz;
+    y_trilinear(m->vel + f0 * frame, o, di, dj, dk, fx, fy, fz, u);
+    if (weight > 0.0) {
+        __m256d v[3];
+        y_trilinear(m->vel + f1 * frame, o, di, dj, dk, fx, fy, fz, v);
+        for (int c = 0; c < 3; c++) u[c] = _mm256_add_pd(u[c], _mm256_mul_pd(_mm256_set1_pd(weight), _mm256_sub_pd(v[c], u[c])));
+    }
+}
+
+/* Grid constants of the AVX2 step, set once per call. */
+typedef struct {
+    __m256d ox, oy, oz, inv_h, h, dt, tx, ty, tz;
+    __m128i ny, nz, clear_shift;
+    const int *clear_words;
+} YGrid;
+
+/* As v_normals for lanes 8b .. 8b + 7, four at a time. */
+AVX2 static inline int y_normals(const Model *m, const Steps *st, Block *B, int b, int64_t step, int listed) {
+    const __m256i key = _mm256_set1_epi64x((long long)st->step_keys[step - st->step0]);
+    for (int l0 = 8 * b; l0 < 8 * b + 8; l0 += 4) {
+        const int act = (B->act[b] >> (l0 & 4)) & 15;
+        if (!act) continue;
+        const __m256i k0 = _mm256_add_epi64(key, _mm256_loadu_si256((const __m256i *)(B->base0 + l0)));
+        const __m256i w0 = y_mix64(k0), w1 = y_mix64(_mm256_add_epi64(k0, _mm256_set1_epi64x((long long)GOLDEN)));
+        _mm256_storeu_si256((__m256i *)(B->w[0] + l0), w0);
+        _mm256_storeu_si256((__m256i *)(B->w[1] + l0), w1);
+        const __m256i s0 = y_split32(w0), s1 = y_split32(w1);
+        const __m128i words[3] = {_mm256_castsi256_si128(s0), _mm256_extracti128_si256(s0, 1), _mm256_castsi256_si128(s1)};
+        for (int a = 0; a < 3; a++) {
+            int outside;
+            _mm256_storeu_pd(B->normal[a] + l0, y_normal32(m, words[a], &outside));
+            listed = append_bits(B->list, listed, (unsigned)(outside & act), 4 * l0 + a, 4);
+        }
+    }
+    return listed;
+}
+
+/* As v_move for the active lanes among l0 .. l0 + 3 (bits act). */
+AVX2 static inline int y_move(const Model *m, const Steps *st, const YGrid *vg, Block *B, int l0, int act,
+                              int64_t step, int any_buoyant, int listed) {
+    const int64_t j = step - st->step0;
+    const __m256d x = _mm256_loadu_pd(B->x + l0), y = _mm256_loadu_pd(B->y + l0), z = _mm256_loadu_pd(B->z + l0);
+    const __m256d gx = _mm256_mul_pd(_mm256_sub_pd(x, vg->ox), vg->inv_h);
+    const __m256d gy = _mm256_mul_pd(_mm256_sub_pd(y, vg->oy), vg->inv_h);
+    const __m256d gz = _mm256_mul_pd(_mm256_sub_pd(z, vg->oz), vg->inv_h);
+    __m256d u[3];
+    y_wind(m, gx, gy, gz, st->frame0[j], st->frame1[j], st->weight[j], u);
+    if (any_buoyant) {
+        /* step - born as a double: exact for |age| < 2^51 (added to 2^52 + 2^51's bits) */
+        const __m256d magic = _mm256_set1_pd(0x1.8p52);
+        const __m256i vage = _mm256_sub_epi64(_mm256_set1_epi64x(step), _mm256_loadu_si256((const __m256i *)(B->born + l0)));
+        const __m256d age = _mm256_sub_pd(_mm256_castsi256_pd(_mm256_add_epi64(vage, _mm256_castpd_si256(magic))), magic);
+        const __m256d vs = _mm256_loadu_pd(B->sg0 + l0), vb = _mm256_loadu_pd(B->bc + l0);
+        const __m256d sig2 = _mm256_add_pd(_mm256_mul_pd(vs, vs),
+                                           _mm256_mul_pd(_mm256_set1_pd(m->gamma), _mm256_mul_pd(age, vg->dt)));
+        const __m256d num = _mm256_mul_pd(_mm256_mul_pd(vb, _mm256_loadu_pd(B->c0 + l0)), _mm256_mul_pd(_mm256_mul_pd(vs, vs), vs));
+        const __m256d lift = _mm256_div_pd(num, _mm256_mul_pd(sig2, _mm256_sqrt_pd(sig2)));
+        const __m256d buoyant = _mm256_cmp_pd(vb, _mm256_setzero_pd(), _CMP_NEQ_UQ);
+        u[2] = _mm256_blendv_pd(u[2], _mm256_add_pd(u[2], lift), buoyant);
+    }
+    __m256d r[3] = {_mm256_setzero_pd(), _mm256_setzero_pd(), _mm256_setzero_pd()};
+    if (m->walk_std > 0.0) {
+        const __m256d ws = _mm256_set1_pd(m->walk_std);
+        for (int a = 0; a < 3; a++) r[a] = _mm256_mul_pd(_mm256_loadu_pd(B->normal[a] + l0), ws);
+    }
+    const __m256d ax = _mm256_mul_pd(u[0], vg->dt), ay = _mm256_mul_pd(u[1], vg->dt), az = _mm256_mul_pd(u[2], vg->dt);
+    const __m256d dx = _mm256_add_pd(ax, r[0]), dy = _mm256_add_pd(ay, r[1]), dz = _mm256_add_pd(az, r[2]);
+    /* move()'s fastest path: the cell by ifloor and clampi, its clear reach */
+    const __m256d off1024 = _mm256_set1_pd(1024.0);
+    const int trunc = _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC;
+    const __m256d fci = y_clamp(_mm256_sub_pd(_mm256_round_pd(_mm256_add_pd(gx, off1024), trunc), off1024), vg->tx);
+    const __m256d fcj = y_clamp(_mm256_sub_pd(_mm256_round_pd(_mm256_add_pd(gy, off1024), trunc), off1024), vg->ty);
+    const __m256d fck = y_clamp(_mm256_sub_pd(_mm256_round_pd(_mm256_add_pd(gz, off1024), trunc), off1024), vg->tz);
+    __m128i cell = _mm_add_epi32(_mm_mullo_epi32(_mm256_cvttpd_epi32(fci), vg->ny), _mm256_cvttpd_epi32(fcj));
+    cell = _mm_add_epi32(_mm_mullo_epi32(cell, vg->nz), _mm256_cvttpd_epi32(fck));
+    const __m128i byte = _mm_add_epi32(cell, vg->clear_shift);
+    __m128i word = _mm_i32gather_epi32(vg->clear_words, _mm_srli_epi32(byte, 2), 4);
+    word = _mm_and_si128(_mm_srlv_epi32(word, _mm_slli_epi32(_mm_and_si128(byte, _mm_set1_epi32(3)), 3)), _mm_set1_epi32(0xFF));
+    const __m256d reach = _mm256_mul_pd(_mm256_cvtepi32_pd(word), vg->h);
+    __m256d fast = _mm256_and_pd(_mm256_cmp_pd(reach, _mm256_setzero_pd(), _CMP_GT_OQ), y_lanes(act));
+    fast = _mm256_and_pd(fast, _mm256_cmp_pd(y_abs(dx), reach, _CMP_LE_OQ));
+    fast = _mm256_and_pd(fast, _mm256_cmp_pd(y_abs(dy), reach, _CMP_LE_OQ));
+    fast = _mm256_and_pd(fast, _mm256_cmp_pd(y_abs(dz), reach, _CMP_LE_OQ));
+    _mm256_storeu_pd(B->x + l0, _mm256_blendv_pd(x, _mm256_add_pd(x, dx), fast));
+    _mm256_storeu_pd(B->y + l0, _mm256_blendv_pd(y, _mm256_add_pd(y, dy), fast));
+    _mm256_storeu_pd(B->z + l0, _mm256_blendv_pd(z, _mm256_add_pd(z, dz), fast));
+    _mm256_storeu_pd(B->g[0] + l0, gx); _mm256_storeu_pd(B->g[1] + l0, gy); _mm256_storeu_pd(B->g[2] + l0, gz);
+    _mm256_storeu_pd(B->a[0] + l0, ax); _mm256_storeu_pd(B->a[1] + l0, ay); _mm256_storeu_pd(B->a[2] + l0, az);
+    _mm256_storeu_pd(B->r[0] + l0, r[0]); _mm256_storeu_pd(B->r[1] + l0, r[1]); _mm256_storeu_pd(B->r[2] + l0, r[2]);
+    return append_bits(B->list, listed, (unsigned)(act & ~_mm256_movemask_pd(fast)), l0, 1);
+}
+
+/* As v_block_step, four lanes at a time. */
+AVX2 static int y_block_step(const Model *m, const Steps *st, const void *grid, Block *B, int nb, int64_t step,
+                             int any_buoyant) {
+    const YGrid *vg = grid;
+    int done = 0, listed = 0;
+    const __m256i now = _mm256_set1_epi64x(step);
+    for (int b = 0; b < nb; b++) {
+        const __m256i lo = _mm256_loadu_si256((const __m256i *)(B->born + 8 * b));
+        const __m256i hi = _mm256_loadu_si256((const __m256i *)(B->born + 8 * b + 4));
+        const int later = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpgt_epi64(lo, now)))
+                          | _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpgt_epi64(hi, now))) << 4;
+        B->act[b] = B->live[b] & (uint8_t)~later;
+        done += __builtin_popcount(B->act[b]);
+    }
+    if (done == 0) return 0;
+    if (m->walk_std > 0.0) {
+        for (int b = 0; b < nb; b++)
+            if (B->act[b]) listed = y_normals(m, st, B, b, step, listed);
+        block_rare_normals(m, B, listed);
+    }
+    listed = 0;
+    for (int b = 0; b < nb; b++)
+        for (int h = 0; h < 8; h += 4) {
+            const int act = (B->act[b] >> h) & 15;
+            if (act) listed = y_move(m, st, vg, B, 8 * b + h, act, step, any_buoyant, listed);
+        }
+    block_slow_moves(m, B, listed);
+    return done;
+}
+
+/* move_rows_blocks with four lanes per group. */
+AVX2 static void move_rows_avx2(const Model *m, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
+                                int64_t *work_out, int64_t *removed) {
+    YGrid vg;
+    vg.ox = _mm256_set1_pd(m->origin[0]); vg.oy = _mm256_set1_pd(m->origin[1]); vg.oz = _mm256_set1_pd(m->origin[2]);
+    vg.inv_h = _mm256_set1_pd(m->inv_h); vg.h = _mm256_set1_pd(m->h); vg.dt = _mm256_set1_pd(m->dt);
+    vg.tx = _mm256_set1_pd((double)(m->nx - 1)); vg.ty = _mm256_set1_pd((double)(m->ny - 1));
+    vg.tz = _mm256_set1_pd((double)(m->nz - 1));
+    vg.ny = _mm_set1_epi32((int32_t)m->ny); vg.nz = _mm_set1_epi32((int32_t)m->nz);
+    int32_t shift;
+    vg.clear_words = clear_words(m, &shift);
+    vg.clear_shift = _mm_set1_epi32(shift);
+    move_rows_blocks(m, st, lo, hi, end, work_out, removed, y_block_step, &vg);
 }
 #else
 #define PB_HAVE_SIMD 0
@@ -811,7 +1096,11 @@ int pb_set_simd(int want) { (void)want; return 0; }
 static void move_rows(const Model *m, const Steps *st, int64_t lo, int64_t hi, int64_t *end, int64_t *work_out,
                       int64_t *removed) {
 #if PB_HAVE_SIMD
-    if (simd_usable(m)) { move_rows_simd(m, st, lo, hi, end, work_out, removed); return; }
+    switch (simd_usable(m)) {
+    case SIMD_AVX512: move_rows_avx512(m, st, lo, hi, end, work_out, removed); return;
+    case SIMD_AVX2: move_rows_avx2(m, st, lo, hi, end, work_out, removed); return;
+    default: break;
+    }
 #endif
     move_rows_scalar(m, st, lo, hi, end, work_out, removed);
 }

@@ -75,12 +75,41 @@ PARALLEL_MIN_WORK = 30_000
 CHUNKS_PER_THREAD = 4
 
 
-def vector_path(enabled: bool | None = None) -> bool:
-    """Whether the core moves eight filaments at a time with AVX-512 (on CPUs that have it,
-    for trilinear wind): ``True``/``False`` turns it on/off for this process, ``None`` only
-    asks.  Both paths give the same bits (the tests compare them); the environment variable
-    ``PLUMEBENCH_SIMD=0`` turns it off from the start.  Returns the setting now in force."""
-    return bool(_core.lib.pb_set_simd(-1 if enabled is None else int(bool(enabled))))
+#: The core's update paths by level (``pb_set_simd``): one filament at a time, four lanes
+#: (AVX2), eight lanes (AVX-512).
+VECTOR_LEVELS = ("scalar", "avx2", "avx512")
+
+
+def vector_path(enabled: bool | str | None = None) -> str | bool:
+    """The core's update path: the scalar code, or filaments moved four at a time with AVX2
+    or eight at a time with AVX-512 (for trilinear wind, on CPUs that have them).  Every
+    path gives the same bits (the tests compare them).
+
+    Parameters
+    ----------
+    enabled
+        ``None`` only asks; ``True`` picks the best path this CPU has, ``False`` the scalar
+        one (for this process); a name from :data:`VECTOR_LEVELS` picks that path, or the
+        best below it when the CPU lacks it.  The environment variable ``PLUMEBENCH_SIMD``
+        sets the starting path: ``0`` scalar, ``1`` at most AVX2, otherwise the best.
+
+    Returns
+    -------
+    str or bool
+        With a name: the name of the path now in force.  Otherwise (``None``, ``True``,
+        ``False``): whether a vector path is in force, as before there were levels.
+    """
+    if isinstance(enabled, str):
+        if enabled not in VECTOR_LEVELS:
+            raise ValueError(f"vector_path: unknown path {enabled!r}; choose one of {', '.join(VECTOR_LEVELS)}")
+        return VECTOR_LEVELS[_core.lib.pb_set_simd(VECTOR_LEVELS.index(enabled))]
+    want = -1 if enabled is None else (len(VECTOR_LEVELS) - 1 if enabled else 0)
+    return _core.lib.pb_set_simd(want) > 0
+
+
+def vector_level() -> str:
+    """The name (from :data:`VECTOR_LEVELS`) of the update path now in force."""
+    return VECTOR_LEVELS[_core.lib.pb_set_simd(-1)]
 
 
 def padded_wind(vel: np.ndarray) -> np.ndarray:

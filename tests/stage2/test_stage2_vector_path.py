@@ -1,4 +1,5 @@
-"""The core's vector path (eight filaments per AVX-512 step) gives the scalar path's bits."""
+"""The core's vector paths (four filaments per AVX2 step, eight per AVX-512 step) give the
+scalar path's bits, each level this CPU has."""
 
 import os
 import subprocess
@@ -14,23 +15,38 @@ from test_stage2_collisions_mass import _reference_room
 from test_stage2_parallel_writer import _busy_simulation
 
 
-def _cpu_has_avx512() -> bool:
-    flags = open("/proc/cpuinfo").read().split("flags")[1].split("\n")[0].split() if os.path.exists("/proc/cpuinfo") else []
-    return all(f in flags for f in ("avx512f", "avx512dq", "avx512vl"))
+def _cpu_flags() -> set[str]:
+    if not os.path.exists("/proc/cpuinfo"):
+        return set()
+    return set(open("/proc/cpuinfo").read().split("flags")[1].split("\n")[0].split())
+
+
+def _cpu_levels() -> list[str]:
+    """The vector paths this CPU has (from /proc/cpuinfo, not from the core's own check)."""
+    flags = _cpu_flags()
+    levels = ["avx2"] if "avx2" in flags else []
+    if {"avx512f", "avx512dq", "avx512vl"} <= flags:
+        levels.append("avx512")
+    return levels
+
+
+def _best_level() -> str:
+    return (["scalar"] + _cpu_levels())[-1]
 
 
 @pytest.fixture
 def restore_vector_path():
-    before = advance.vector_path()
+    before = advance.vector_level()
     yield
     advance.vector_path(before)
 
 
 def _final_states(make, steps, threads=1):
-    """The state after ``steps`` calls of one snapshot interval, on each path."""
+    """The state after ``steps`` calls of one snapshot interval, on the scalar path and on
+    each vector path this CPU has (in that order)."""
     out = []
-    for on in (False, True):
-        assert advance.vector_path(on) == (on and _cpu_has_avx512())
+    for level in ["scalar"] + _cpu_levels():
+        assert advance.vector_path(level) == level and advance.vector_level() == level
         sim = make()
         sim.threads = threads
         if threads > 1:  # measured costs that make the run-time path choice take the parallel path
@@ -66,24 +82,37 @@ def test_vector_and_scalar_paths_give_the_same_bits(restore_vector_path, release
     disp = DispersionConfig(dt=0.2, snapshot_interval=1.0, duration=4.0, eddy_diffusivity=diffusivity,
                             buoyancy=True, release=release, boundary=boundary, seed=5,
                             space_interpolation=interpolation)
-    scalar, vector = _final_states(lambda: Simulation(wind, sources, disp), 4)
-    _assert_same(scalar, vector)
-    assert len(vector["uid"]) > 1000 and vector["removed_count"].sum() > 0
+    scalar, *vectors = _final_states(lambda: Simulation(wind, sources, disp), 4)
+    for vector in vectors:
+        _assert_same(scalar, vector)
+    assert len(scalar["uid"]) > 1000 and scalar["removed_count"].sum() > 0
 
 
 def test_vector_path_is_exact_with_many_filaments_and_two_threads(restore_vector_path, monkeypatch):
     # ~100,000 filaments through an obstacle to an outlet, serial and parallel.
     monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
     for threads in (1, 2):
-        scalar, vector = _final_states(lambda: _busy_simulation(threads), 4, threads)
-        _assert_same(scalar, vector)
-    assert len(vector["uid"]) > 10_000
+        scalar, *vectors = _final_states(lambda: _busy_simulation(threads), 4, threads)
+        for vector in vectors:
+            _assert_same(scalar, vector)
+    assert len(scalar["uid"]) > 10_000
 
 
-def test_the_environment_turns_the_vector_path_off():
-    code = "from plumebench.stage2_dispersion import advance; print(advance.vector_path())"
-    for value, expected in (("0", "False"), ("1", str(_cpu_has_avx512()))):
+def test_the_environment_sets_the_starting_level():
+    code = ("from plumebench.stage2_dispersion import advance; "
+            "print(advance.vector_path(), advance.vector_level())")
+    best = _best_level()
+    expected = {"0": "scalar", "1": "avx2" if "avx2" in _cpu_levels() else "scalar", "2": best, "": best}
+    for value, level in expected.items():
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                              env=dict(os.environ, PLUMEBENCH_SIMD=value), cwd="/")
         assert res.returncode == 0, res.stderr[-2000:]
-        assert res.stdout.split()[-1] == expected
+        assert res.stdout.split()[-2:] == [str(level != "scalar"), level]
+
+
+def test_levels_are_capped_by_the_cpu_and_booleans_still_work(restore_vector_path):
+    assert advance.vector_path(False) is False and advance.vector_level() == "scalar"
+    assert advance.vector_path(True) is (_best_level() != "scalar") and advance.vector_level() == _best_level()
+    assert advance.vector_path("avx512") == _best_level()
+    with pytest.raises(ValueError, match="unknown path 'sse9'"):
+        advance.vector_path("sse9")
