@@ -596,8 +596,9 @@ typedef int (*BlockStep)(const Model *m, const Steps *st, const void *grid, Bloc
 
 /* As move_rows_scalar, in blocks of BLOCK_LANES rows that take each step together (one
  * block's lanes independent of each other, so the CPU overlaps them); the last
- * hi - lo mod 8 rows one by one. */
-static void move_rows_blocks(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
+ * hi - lo mod 8 rows one by one.  Inlined into each level's caller, so that block_step is
+ * a direct call there and is itself inlined (as it was measured). */
+static inline __attribute__((always_inline)) void move_rows_blocks(const Model *shared, const Steps *st, int64_t lo, int64_t hi, int64_t *end,
                              int64_t *work_out, int64_t *removed, BlockStep block_step, const void *grid) {
     const Model local = *shared;
     const Model *m = &local;
