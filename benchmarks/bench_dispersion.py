@@ -195,8 +195,8 @@ def main() -> None:
           f"{args.compression}; {os.cpu_count()} CPUs; median of {args.repeat} fresh processes per row; "
           f"load average at start {os.getloadavg()[0]:.2f}")
     try:  # the core's vector path (absent from older checkouts)
-        from plumebench.stage2_dispersion.advance import vector_path
-        print(f"stage 2 core: vector path {vector_path()} (PLUMEBENCH_SIMD={os.environ.get('PLUMEBENCH_SIMD', 'unset')})")
+        from plumebench.stage2_dispersion.advance import vector_level
+        print(f"stage 2 core: {vector_level()} path (PLUMEBENCH_SIMD={os.environ.get('PLUMEBENCH_SIMD', 'unset')})")
     except ImportError:
         pass
     probe_start = speed_probe()
