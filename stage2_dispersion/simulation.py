@@ -154,6 +154,7 @@ class Simulation:
         self._path_cost: list = [None, None]  # wall s per filament-step: serial, parallel
         self._path_calls = [0, 0]  # calls timed per path (the first is not counted)
         self._path_samples: list = [[], []]  # the last _COST_SAMPLES of each path
+        self._last_path: int | None = None  # the path of the last timed call
         self._eligible_calls = 0
         self._check_cfl(pre)
 
@@ -279,37 +280,52 @@ class Simulation:
             self._record_cost(parallel, (time.perf_counter() - t0) / work)
 
     # Path choice.  Both paths give bit-identical results, so the faster one can be picked
-    # at run time: the measured wall time per filament-step of each (the median of its last
-    # _COST_SAMPLES calls), the slower one retried every _PROBE_EVERY calls.  On a machine
-    # whose cores are busy with other work the parallel path can lose (a descheduled thread
-    # stalls the others); then the run goes on serially instead of slower than one thread.
-    # A median, not a running average: one call slowed by another process (a 3x outlier is
-    # common on a 2-vCPU machine) moved the average enough to send an idle run to the slower
-    # path for 32 calls at a time; the reference case took 20-208 of its 588 calls serially
-    # (4 runs, 2 threads) with the average, 20-64 with the median (4 runs, same session).
-    _COST_SAMPLES = 3
-    _PROBE_EVERY = 32  # a probe of the serial path costs ~half a call: ~1.5 % of a 2-thread run
+    # at run time: the measured wall time per filament-step of each, the slower one retried
+    # for _PROBE_CALLS calls every _PROBE_EVERY calls.  What was measured (reference case,
+    # 2 threads, each path forced, CPU hogs beside; 15 Dec 2026):
+    # - idle, the parallel path is 1.25-1.45x faster; beside one CPU hog the serial one can
+    #   be (407 against 503 ms), beside two the parallel one is again (524-548 against
+    #   673-678 ms);
+    # - on a busy machine a call's time has a heavy tail (beside two hogs the serial path's
+    #   median call was 16 ns per filament-step, its mean 28; the parallel path's 20 and 21):
+    #   only the mean ranks the paths by what the run takes, so the cost is a mean - of the
+    #   last _COST_SAMPLES calls without the slowest one, so that a single call slowed by
+    #   another process does not send an idle run to the slower path for a whole period;
+    # - the first call after a switch pays for the switch (waking the sleeping helper
+    #   threads: milliseconds on a busy machine), which biased every one-call probe of the
+    #   parallel path; it is not counted, so a probe is two calls;
+    # - even so, the parallel path's probes read high beside two hogs, so the serial path is
+    #   taken only when it measures clearly faster (_SERIAL_MARGIN).  Whole runs, path
+    #   chosen / serial / parallel forced (two each): idle 238-255 / 391-424 / 262-272 ms,
+    #   one hog 422-460 / 396-417 / 502-549, two hogs 508-550 / 638-642 / 498-617 (the
+    #   median of 3 calls used before: 603-744 beside two hogs).
+    _COST_SAMPLES = 8
+    _PROBE_EVERY = 64
+    _SERIAL_MARGIN = 0.85
+    _PROBE_CALLS = 2  # a probe of the serial path costs ~1.2 calls: ~2 % of a 2-thread run
 
     def _choose_parallel(self) -> bool:
         serial, parallel = self._path_cost
         self._eligible_calls += 1
         if parallel is None or serial is None:
             return parallel is None
-        probe = self._eligible_calls % self._PROBE_EVERY == 0
-        return (parallel <= serial) != probe
+        probe = self._eligible_calls % self._PROBE_EVERY < self._PROBE_CALLS
+        return (serial >= self._SERIAL_MARGIN * parallel) != probe
 
     def _record_cost(self, parallel: bool, seconds_per_step: float) -> None:
         path = int(parallel)
         self._path_calls[path] += 1
-        if self._path_calls[path] == 1:
-            # The first call of a path pays one-off costs (loading the kernel from the cache,
-            # starting the thread pool: up to 10x a normal call) that would bias the
-            # choice against it for a long while; it is not counted.
+        switched, self._last_path = self._last_path != path, path
+        if switched:
+            # The first call of a path, and the first after the other path ran, pays one-off
+            # costs (starting or waking the helper threads) that would bias the choice
+            # against it; it is not counted.
             return
         recent = self._path_samples[path]
         recent.append(seconds_per_step)
         del recent[:-self._COST_SAMPLES]
-        self._path_cost[path] = float(np.median(recent))
+        kept = sorted(recent)[:-1] if len(recent) > 2 else recent  # without the slowest call
+        self._path_cost[path] = sum(kept) / len(kept)
 
     def step(self) -> None:
         """Release, then move every filament by one step."""

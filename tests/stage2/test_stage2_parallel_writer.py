@@ -214,19 +214,34 @@ def test_the_faster_path_is_chosen_and_the_slower_one_probed(monkeypatch):
         calls = 2 * sim._PROBE_EVERY
         for k in range(calls):
             sim.advance(sim.step_index + 1)
-        assert used.count(usual) == calls - 2 and len(used) == calls  # the other one: 2 probes
+        probes = 2 * sim._PROBE_CALLS  # two probes of _PROBE_CALLS calls each
+        assert used.count(usual) == calls - probes and len(used) == calls
 
 
-def test_one_slow_call_does_not_switch_the_path():
+def test_one_slow_call_does_not_switch_the_path_but_a_slower_path_does():
     # A call slowed by another process (3x and more on a busy 2-vCPU machine) must not send
-    # the run to the slower path: each path's cost is the median of its last calls.
+    # the run to the slower path; calls that stay slow must (the cost is the mean of the
+    # last calls without the slowest one).
     sim = _busy_simulation(2)
     for path, cost in ((0, 2e-9), (1, 1e-9)):
-        for _ in range(sim._COST_SAMPLES + 1):  # the first call of a path is not counted
+        for _ in range(sim._COST_SAMPLES + 1):  # the first call after a switch is not counted
             sim._record_cost(bool(path), cost)
-    sim._eligible_calls = 0
-    assert sim._choose_parallel()
-    sim._record_cost(True, 10e-9)  # one outlier
+    sim._eligible_calls = 10  # not a probe
+    assert sim._path_cost == [2e-9, 1e-9] and sim._choose_parallel()
+    sim._record_cost(True, 20e-9)  # one outlier: dropped
     assert sim._path_cost[1] == 1e-9 and sim._choose_parallel()
-    sim._record_cost(True, 10e-9)  # slow twice running: the parallel path did become slower
-    assert sim._path_cost[1] == 10e-9 and not sim._choose_parallel()
+    sim._record_cost(True, 20e-9)  # slow twice: counted
+    assert sim._path_cost[1] * sim._SERIAL_MARGIN > 2e-9 and not sim._choose_parallel()
+
+
+def test_the_first_call_after_a_switch_is_not_counted():
+    # It pays for waking the sleeping helper threads; a probe is therefore two calls.
+    sim = _busy_simulation(2)
+    sim._record_cost(False, 1e-9)
+    sim._record_cost(False, 1e-9)
+    sim._record_cost(True, 50e-9)  # the switch: not counted
+    assert sim._path_cost == [1e-9, None]
+    sim._record_cost(True, 3e-9)
+    assert sim._path_cost == [1e-9, 3e-9]
+    sim._record_cost(False, 40e-9)  # back: not counted either
+    assert sim._path_cost == [1e-9, 3e-9]
