@@ -309,8 +309,10 @@ def _simulate(sim: Simulation, writer: PlumeWriter | None, ckpt: Path | None, fi
                     raise KeyboardInterrupt("Ctrl-C: checkpointed after the current step")
             if writer is None:
                 continue
+            t_write = time.perf_counter()
             fil = sim.filaments()
             writer.append(sim.time, fil, sim.released_moles(), sim.removed_moles(), _concentration(sim, fil))
+            sim.charge_to_last_call(time.perf_counter() - t_write)
             if boundary is not None:  # the state itself is copied only when a checkpoint is written
                 boundary.update(n_snapshots=writer.n_snapshots)
             hook = max_snapshots is not None and writer.n_snapshots >= max_snapshots

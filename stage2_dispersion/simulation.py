@@ -155,6 +155,8 @@ class Simulation:
         self._path_calls = [0, 0]  # calls timed per path (the first is not counted)
         self._path_samples: list = [[], []]  # the last _COST_SAMPLES of each path
         self._last_path: int | None = None  # the path of the last timed call
+        self._last_recorded = False  # whether that call's time was counted
+        self._last_work = 0  # its filament-steps (0: the path choice did not apply)
         self._eligible_calls = 0
         self._check_cfl(pre)
 
@@ -276,8 +278,20 @@ class Simulation:
                 raise ConfigError(f"sources[{int(value)}]: no free release position found in "
                                   f"{advance.MAX_TRIES} tries")
             break
+        self._last_work = work if eligible else 0
         if eligible:
             self._record_cost(parallel, (time.perf_counter() - t0) / work)
+
+    def charge_to_last_call(self, seconds: float) -> None:
+        """Count ``seconds`` [s] of work that followed the last :meth:`advance` (writing its
+        snapshot) in the cost of the path it took.  The path choice then weighs the whole
+        snapshot interval: with writing, two update threads slow the background compression
+        down, and that time shows up here rather than in the call."""
+        recent = self._path_samples[self._last_path] if self._last_path is not None else []
+        if not self._last_work or not self._last_recorded or not recent:
+            return
+        recent[-1] += seconds / self._last_work
+        self._path_cost[self._last_path] = self._path_mean(recent)
 
     # Path choice.  Both paths give bit-identical results, so the faster one can be picked
     # at run time: the measured wall time per filament-step of each, the slower one retried
@@ -316,6 +330,7 @@ class Simulation:
         path = int(parallel)
         self._path_calls[path] += 1
         switched, self._last_path = self._last_path != path, path
+        self._last_recorded = not switched
         if switched:
             # The first call of a path, and the first after the other path ran, pays one-off
             # costs (starting or waking the helper threads) that would bias the choice
@@ -324,8 +339,12 @@ class Simulation:
         recent = self._path_samples[path]
         recent.append(seconds_per_step)
         del recent[:-self._COST_SAMPLES]
+        self._path_cost[path] = self._path_mean(recent)
+
+    @staticmethod
+    def _path_mean(recent: list) -> float:
         kept = sorted(recent)[:-1] if len(recent) > 2 else recent  # without the slowest call
-        self._path_cost[path] = sum(kept) / len(kept)
+        return sum(kept) / len(kept)
 
     def step(self) -> None:
         """Release, then move every filament by one step."""

@@ -503,15 +503,26 @@ def _lower_thread_priority() -> None:
         pass
 
 
+#: zlib strategy of the filament chunks deflated here.  Run-length matching only: after the
+#: byte shuffle a column's high bytes come in long runs and its low bytes are noise, which
+#: no match search compresses; on the reference case's filament columns it deflated 1.4-2.2x
+#: faster than the default strategy at the same level, into 0.6-12 % smaller chunks (the x
+#: column 5 % larger).  Any deflate stream is valid for HDF5's gzip filter, so readers see
+#: no difference; the data (and the content checksum) are the same either way.
+DEFLATE_STRATEGY = zlib.Z_RLE
+
+
 def _deflate_columns(block: np.ndarray, level: int) -> list[bytes]:
     """The stored bytes of one row block's column chunks: HDF5's byte shuffle (all first
-    bytes of the 4-byte values, then all second bytes, ...) followed by zlib deflate, as the
-    dataset's filter pipeline would produce.  Runs in a worker thread."""
+    bytes of the 4-byte values, then all second bytes, ...) followed by zlib deflate
+    (:data:`DEFLATE_STRATEGY`), which the dataset's gzip filter reads back.  Runs in a
+    worker thread."""
     out = []
     for col in range(block.shape[1]):
         values = np.ascontiguousarray(block[:, col])
         shuffled = np.ascontiguousarray(values.view(np.uint8).reshape(-1, values.itemsize).T)
-        out.append(zlib.compress(shuffled, level))
+        packer = zlib.compressobj(level, zlib.DEFLATED, zlib.MAX_WBITS, 8, DEFLATE_STRATEGY)
+        out.append(packer.compress(shuffled) + packer.flush())
     return out
 
 

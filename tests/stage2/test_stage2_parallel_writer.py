@@ -245,3 +245,28 @@ def test_the_first_call_after_a_switch_is_not_counted():
     assert sim._path_cost == [1e-9, 3e-9]
     sim._record_cost(False, 40e-9)  # back: not counted either
     assert sim._path_cost == [1e-9, 3e-9]
+
+
+def test_writing_time_counts_in_the_cost_of_the_path_that_preceded_it(monkeypatch):
+    # With writing, two update threads slow the background compression down; the path
+    # choice weighs the whole snapshot interval, so the writing time after a call is
+    # charged to the path that call took.
+    monkeypatch.setattr(advance, "PARALLEL_MIN_WORK", 0)
+    sim = _busy_simulation(2)
+    sim.advance_to_step(2)
+    sim._ensure_capacity(100_000)
+    sim._path_cost = [1e-6, None]  # serial measured slow: the parallel path is tried
+    for _ in range(3):
+        sim.advance(sim.step_index + 1)
+    before, work = sim._path_cost[1], sim._last_work
+    assert sim._last_path == 1 and work > 0 and before is not None
+    assert len(sim._path_samples[1]) == 2  # the first call of the path is not counted
+    sim.charge_to_last_call(work * 1e-6)  # 1 us per filament-step of writing after it
+    assert sim._path_cost[1] == pytest.approx(before + 1e-6 / 2)  # the mean of two calls
+    charged = sim._path_cost[1]
+    serial = 0.9 * sim._SERIAL_MARGIN * charged  # between the two parallel costs
+    sim._eligible_calls = 10  # not probes
+    sim._path_cost = [serial, before]
+    assert sim._choose_parallel()  # the call alone: parallel
+    sim._path_cost = [serial, charged]
+    assert not sim._choose_parallel()  # with its writing: serial
