@@ -154,6 +154,7 @@ class Simulation:
         self._path_cost: list = [None, None]  # wall s per filament-step: serial, parallel
         self._path_calls = [0, 0]  # calls timed per path (the first is not counted)
         self._path_samples: list = [[], []]  # the last _COST_SAMPLES of each path
+        self._write_samples: list = [[], []]  # the writing after them (charge_to_last_call)
         self._last_path: int | None = None  # the path of the last timed call
         self._last_recorded = False  # whether that call's time was counted
         self._last_work = 0  # its filament-steps (0: the path choice did not apply)
@@ -287,11 +288,16 @@ class Simulation:
         snapshot) in the cost of the path it took.  The path choice then weighs the whole
         snapshot interval: with writing, two update threads slow the background compression
         down, and that time shows up here rather than in the call."""
-        recent = self._path_samples[self._last_path] if self._last_path is not None else []
-        if not self._last_work or not self._last_recorded or not recent:
+        path = self._last_path
+        if not self._last_work or not self._last_recorded or not self._path_samples[path]:
             return
-        recent[-1] += seconds / self._last_work
-        self._path_cost[self._last_path] = self._path_mean(recent)
+        # Kept apart from the calls' times and averaged whole: a snapshot that stores a
+        # compressed chunk costs several times one that does not (one in about eight), and
+        # that is exactly the time the other threads' competition adds.
+        writing = self._write_samples[path]
+        writing.append(seconds / self._last_work)
+        del writing[:-self._WRITE_SAMPLES]
+        self._path_cost[path] = self._path_mean(path)
 
     # Path choice.  Both paths give bit-identical results, so the faster one can be picked
     # at run time: the measured wall time per filament-step of each, the slower one retried
@@ -314,6 +320,7 @@ class Simulation:
     #   one hog 422-460 / 396-417 / 502-549, two hogs 508-550 / 638-642 / 498-617 (the
     #   median of 3 calls used before: 603-744 beside two hogs).
     _COST_SAMPLES = 8
+    _WRITE_SAMPLES = 32  # snapshots: about four compressed chunks stored
     _PROBE_EVERY = 64
     _SERIAL_MARGIN = 0.85
     _PROBE_CALLS = 2  # a probe of the serial path costs ~1.2 calls: ~2 % of a 2-thread run
@@ -339,12 +346,14 @@ class Simulation:
         recent = self._path_samples[path]
         recent.append(seconds_per_step)
         del recent[:-self._COST_SAMPLES]
-        self._path_cost[path] = self._path_mean(recent)
+        self._path_cost[path] = self._path_mean(path)
 
-    @staticmethod
-    def _path_mean(recent: list) -> float:
+    def _path_mean(self, path: int) -> float:
+        """A path's cost [s per filament-step]: the mean of its last calls without the
+        slowest one, plus the mean writing time that followed its calls."""
+        recent, writing = self._path_samples[path], self._write_samples[path]
         kept = sorted(recent)[:-1] if len(recent) > 2 else recent  # without the slowest call
-        return sum(kept) / len(kept)
+        return sum(kept) / len(kept) + (sum(writing) / len(writing) if writing else 0.0)
 
     def step(self) -> None:
         """Release, then move every filament by one step."""

@@ -262,7 +262,7 @@ def test_writing_time_counts_in_the_cost_of_the_path_that_preceded_it(monkeypatc
     assert sim._last_path == 1 and work > 0 and before is not None
     assert len(sim._path_samples[1]) == 2  # the first call of the path is not counted
     sim.charge_to_last_call(work * 1e-6)  # 1 us per filament-step of writing after it
-    assert sim._path_cost[1] == pytest.approx(before + 1e-6 / 2)  # the mean of two calls
+    assert sim._path_cost[1] == pytest.approx(before + 1e-6)  # + the mean writing time after its calls
     charged = sim._path_cost[1]
     serial = 0.9 * sim._SERIAL_MARGIN * charged  # between the two parallel costs
     sim._eligible_calls = 10  # not probes
