@@ -116,3 +116,30 @@ def test_levels_are_capped_by_the_cpu_and_booleans_still_work(restore_vector_pat
     assert advance.vector_path("avx512") == _best_level()
     with pytest.raises(ValueError, match="unknown path 'sse9'"):
         advance.vector_path("sse9")
+
+
+@pytest.mark.filterwarnings("ignore::plumebench.stage2_dispersion.simulation.CFLWarning")  # multi-cell moves
+@pytest.mark.parametrize("shape", [(40, 30, 1), (3, 25, 2), (50, 1, 1)])
+def test_vector_paths_on_thin_grids(restore_vector_path, shape):
+    # Grids one or two cells thick along some axes: the trilinear corners' step is 0 there
+    # and every cell is at an edge; an obstacle block and outlets give slow moves and
+    # removals; the wind has all three components and two frames.
+    from plumebench.formats.grid import Grid, OBSTACLE, OUTLET
+    from plumebench.stage2_dispersion import SourceConfig
+
+    grid = Grid((-1.0, 2.0, 0.5), 0.1, shape)
+    occ = np.zeros(shape, dtype=np.uint8)
+    occ[-1, ...] = OUTLET
+    if shape[0] > 10 and shape[1] > 10:
+        occ[20:24, 10:14, :] = OBSTACLE
+    rng = np.random.default_rng(3)
+    vel = rng.normal(0.2, 0.3, (2,) + shape + (3,)).astype(np.float32)
+    centre = grid.origin + (np.array(shape) * 0.5 * 0.1)
+    sources = [SourceConfig(position=tuple(centre), shape="box", size=tuple(np.array(shape) * 0.05), rate=4000.0)]
+    disp = DispersionConfig(dt=0.1, snapshot_interval=0.5, duration=3.0, eddy_diffusivity=0.01, seed=11,
+                            release="poisson", boundary="wall")
+    wind = WindData(grid, occ, vel, frame_interval=0.7)
+    scalar, *vectors = _final_states(lambda: Simulation(wind, sources, disp), 5)
+    for vector in vectors:
+        _assert_same(scalar, vector)
+    assert len(scalar["uid"]) > 100
