@@ -10,8 +10,9 @@ warm kernel cache, times one whole :func:`run_dispersion` call (wind file read, 
 simulation, writing) and reports wall time, filament-steps, wall ns per filament-step and
 the process's peak RSS (and its CPU time per filament-step, which a busy machine disturbs
 less); the median of ``--repeat`` runs is printed.  "loaded" rows run with
-one CPU-bound process per core started (and stopped) by the benchmark, and are compared with
-the idle row of the same thread count.  The cold row times the same 1000/s run in a process
+one CPU-bound process per core started (and stopped) by the benchmark; each loaded run comes
+right after an idle run of the same thread count, and the row prints the median of their
+ratios (:func:`loaded_run`).  The cold row times the same 1000/s run in a process
 whose kernel cache folder is empty (compilation included).  The control at the end runs two
 1-thread processes side by side: how much slower each is than one alone bounds what 2
 threads can gain on the machine (see :func:`side_by_side_slowdown`).
@@ -167,6 +168,22 @@ def speed_probe() -> float:
     return best
 
 
+def loaded_run(threads, args) -> tuple[dict, float, int]:
+    """The 1000/s case beside one CPU hog per core, ``--repeat`` times, each run right after
+    an idle run of the same thread count: the ratio to "its idle time" is then taken within
+    seconds, under the same vCPU speed (which on this project's VM changes by up to 2x from
+    one minute to the next).  Returns (median loaded run, median ratio, hogs)."""
+    runs, ratios = [], []
+    for _ in range(args.repeat):
+        alone = measure(1000.0, False, threads, args)
+        with CpuHogs() as hogs:
+            loaded = measure(1000.0, False, threads, args)
+        runs.append(loaded)
+        ratios.append(loaded["wall_s"] / alone["wall_s"])
+    best = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
+    return best, sorted(ratios)[len(ratios) // 2], len(hogs.procs)
+
+
 def median_run(rate, write, threads, args) -> dict:
     runs = [measure(rate, write, threads, args) for _ in range(args.repeat)]
     best = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
@@ -230,12 +247,10 @@ def main() -> None:
     r = median_run(100.0, False, 1, args)
     row("100/s, 1 thread, no writing", r, "<= 35 ns/fs", r["wall_s"] / r["filament_steps"] * 1e9 <= 35.0)
     if not args.no_load:
-        with CpuHogs() as hogs:
-            for threads in (1, 2):
-                r = median_run(1000.0, False, threads, args)
-                ratio = r["wall_s"] / idle[threads]["wall_s"]
-                row(f"1000/s, {threads} thread{'s' if threads > 1 else ''}, {len(hogs.procs)} CPU hogs", r,
-                    f"{ratio:.2f} x idle <= 2.5", ratio <= 2.5)
+        for threads in (1, 2):
+            r, ratio, hogs = loaded_run(threads, args)
+            row(f"1000/s, {threads} thread{'s' if threads > 1 else ''}, {hogs} CPU hogs", r,
+                f"{ratio:.2f} x idle <= 2.5", ratio <= 2.5)
     if not args.no_cold:
         with tempfile.TemporaryDirectory() as cache:
             r = measure(1000.0, False, 2, args, cache_dir=cache, warm_first=False)
