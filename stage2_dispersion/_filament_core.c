@@ -463,6 +463,17 @@ static inline void keep_or_count(const Model *m, int64_t i, const double *p, int
     *alive = a + 1;
 }
 
+/* Rows lo:hi one filament at a time, survivors compacted from row *alive on; *work counts
+ * the filament-steps. */
+static inline void move_rows_one_by_one(const Model *m, const Steps *st, int64_t lo, int64_t hi, int64_t *alive,
+                                        int64_t *work, int64_t *removed) {
+    for (int64_t i = lo; i < hi; i++) {
+        double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
+        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], work);
+        keep_or_count(m, i, p, status, alive, removed);
+    }
+}
+
 /* Move rows lo:hi through the call's steps (each from its birth step on), one filament
  * at a time; survivors are compacted to lo:end in order, removals counted per source in
  * removed (ns,). */
@@ -473,11 +484,7 @@ static void move_rows_scalar(const Model *shared, const Steps *st, int64_t lo, i
     const Model local = *shared;
     const Model *m = &local;
     int64_t alive = lo, work = 0;
-    for (int64_t i = lo; i < hi; i++) {
-        double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
-        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], &work);
-        keep_or_count(m, i, p, status, &alive, removed);
-    }
+    move_rows_one_by_one(m, st, lo, hi, &alive, &work, removed);
     *end = alive;
     *work_out = work;
 }
@@ -630,11 +637,7 @@ static inline __attribute__((always_inline)) void move_rows_blocks(const Model *
         }
         i += n;
     }
-    for (; i < hi; i++) {
-        double p[3] = {m->pos[3 * i], m->pos[3 * i + 1], m->pos[3 * i + 2]};
-        int status = move_filament(m, st, p, m->src[i], m->birth_step[i], (uint64_t)m->uid[i], &work);
-        keep_or_count(m, i, p, status, &alive, removed);
-    }
+    move_rows_one_by_one(m, st, i, hi, &alive, &work, removed);
     *end = alive;
     *work_out = work;
 }

@@ -289,7 +289,7 @@ class Simulation:
         snapshot interval: with writing, two update threads slow the background compression
         down, and that time shows up here rather than in the call."""
         path = self._last_path
-        if not self._last_work or not self._last_recorded or not self._path_samples[path]:
+        if not self._last_work or not self._last_recorded:  # a counted call has samples
             return
         # Kept apart from the calls' times and averaged whole: a snapshot that stores a
         # compressed chunk costs several times one that does not (one in about eight), and
